@@ -154,6 +154,9 @@ class TrackResult:
     n_inliers: int
     want_keyframe: bool
     kf_id: int | None = None  # id of the keyframe created from this frame, if any
+    # (N,2) float64 px, level-0 (u, v) of the static keypoints with valid depth, only on frames
+    # that became keyframes (the mapper seeds Gaussians at them); None otherwise.
+    keypoints_px: np.ndarray | None = None
 
 
 @dataclass(**_FROZEN)
@@ -166,6 +169,9 @@ class Keyframe:
     mask: Mask
     rgb_restored: np.ndarray | None = None
     depth_static_m: np.ndarray | None = None  # dynamic pixels 0
+    # (N,2) float64 px (u, v): the tracker's static keypoints with depth in this keyframe
+    # (TrackResult.keypoints_px); None when the keyframe did not come from the tracker.
+    keypoints_px: np.ndarray | None = None
 
 
 @dataclass(**_FROZEN)

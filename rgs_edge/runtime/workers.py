@@ -127,7 +127,8 @@ class TrackerWork:
             if self.on_keyframe is not None:
                 mask = pkt.mask or Mask.empty(pkt.frame_id, *pkt.frame.depth_m.shape)
                 kf = Keyframe(pkt.kf_id, pkt.frame, res.pose, mask,
-                              depth_static_m=static_depth(pkt.frame.depth_m, pkt.mask))
+                              depth_static_m=static_depth(pkt.frame.depth_m, pkt.mask),
+                              keypoints_px=res.keypoints_px)
                 self.on_keyframe(kf, pkt.t_arrival_ns)
         return pkt
 

@@ -35,6 +35,12 @@ class Features:
         return int(self.uv.shape[0])
 
 
+def keyframe_keypoints(feats: Features) -> np.ndarray:
+    """(M,2) float64 px of the keypoints that have valid depth (the mapper seeds Gaussians at
+    them). The features were already extracted with the dynamic mask applied, so all are static."""
+    return feats.uv[feats.depth_m > 0].astype(np.float64, copy=True)
+
+
 def make_orb(cfg: FeatureConfig, fast_threshold: int | None = None) -> cv2.ORB:
     n_detect = int(cfg.n_features * cfg.oversample)
     th = cfg.fast_threshold if fast_threshold is None else fast_threshold

@@ -28,7 +28,7 @@ from rgs_edge.core.geometry import invert_T, project, rotation_angle_deg
 from rgs_edge.core.types import Frame, Intrinsics, Mask, Pose, TrackResult, TrackState
 from rgs_edge.errors import ShapeError
 from rgs_edge.tracking.config import TrackerConfig
-from rgs_edge.tracking.features import Features, OrbExtractor
+from rgs_edge.tracking.features import Features, OrbExtractor, keyframe_keypoints
 from rgs_edge.tracking.keyframe_policy import KeyframeStats, need_keyframe
 from rgs_edge.tracking.local_ba import LocalBAJob, apply_local_ba, build_local_ba, run_local_ba
 from rgs_edge.tracking.local_map import (KeyframeData, MapPoints, create_points, cull_points,
@@ -144,7 +144,7 @@ class OrbTracker:
         kf.tracked_ids = kf.point_ids[kf.point_ids >= 0].copy()  # N_k of the first keyframe
         self._set_last(frame, T_cw, reset_velocity=True)
         return TrackResult(frame.frame_id, frame.t_sensor_s, TrackState.OK, Pose(invert_T(T_cw)), len(feats),
-                           0, 0, True, kf.kf_id)
+                           0, 0, True, kf.kf_id, keyframe_keypoints(feats))
 
     def _kf_geometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Keyframe centres (K,3) and optical axes (K,3) in world, cached per map epoch (poses
@@ -285,17 +285,17 @@ class OrbTracker:
         self._last_matched_ids = pt_ids
         stats = self._keyframe_stats(frame, feats, pt_ids, kp_idx, T_cw, dynamic)
         want = need_keyframe(stats, self.cfg.keyframe)
-        kf_id = None
+        kf_id, kps = None, None
         if want:
             point_ids = np.full(len(feats), -1, np.int64)
             point_ids[kp_idx] = pt_ids
             kf = self._new_keyframe(frame, feats, T_cw, point_ids)
             kf.tracked_ids = pt_ids.copy()
-            kf_id = kf.kf_id
+            kf_id, kps = kf.kf_id, keyframe_keypoints(feats)
             T_cw = self._after_keyframe(kf)
         self._set_last(frame, T_cw, reset_velocity=False)
         return TrackResult(frame.frame_id, frame.t_sensor_s, state, Pose(invert_T(T_cw)), len(feats), n_matches,
-                           int(pt_ids.size), want, kf_id)
+                           int(pt_ids.size), want, kf_id, kps)
 
     def _visible(self, ids: np.ndarray, T_cw: np.ndarray, dynamic: np.ndarray | None) -> np.ndarray:
         """(len(ids),) bool: point in front, in depth range, inside the image, on a static pixel."""

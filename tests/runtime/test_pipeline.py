@@ -24,7 +24,20 @@ def cfg_with(*overrides: str):
 
 
 def rgs_threads() -> list[str]:
-    return [t.name for t in threading.enumerate() if t.name.startswith("rgs-")]
+    """The pipeline's threads still alive (threads other test modules left behind, e.g. a
+    tracker's daemon local-BA worker that a test never closed, are not this run's)."""
+    return [t.name for t in threading.enumerate()
+            if t.name.startswith("rgs-") and t.ident not in _BEFORE]
+
+
+_BEFORE: set[int] = set()
+
+
+@pytest.fixture(autouse=True)
+def _threads_before():
+    _BEFORE.clear()
+    _BEFORE.update(t.ident for t in threading.enumerate())
+    yield
 
 
 def run_fake(tmp_path, n=30, track_s=0.0, overrides=(), **kw):

@@ -121,3 +121,22 @@ def test_wrong_sizes_rejected(static_seq):
     tr = OrbTracker(TrackerConfig(), static_seq.intrinsics)
     with pytest.raises(ShapeError, match="mask"):
         tr.track(static_seq.frames[0], Mask(0, np.zeros((10, 10), bool)))
+
+
+def test_keyframes_hand_out_static_keypoints_with_depth(people_seq):
+    """Frames that become keyframes carry their static keypoints (the mapper seeds at them);
+    other frames carry none."""
+    tr = OrbTracker(TrackerConfig(), people_seq.intrinsics)
+    n_kf = 0
+    for f, m in zip(people_seq.frames[:30], people_seq.masks[:30]):
+        r = tr.track(f, m)
+        if r.kf_id is None:
+            assert r.keypoints_px is None
+            continue
+        n_kf += 1
+        kp = r.keypoints_px
+        assert kp.ndim == 2 and kp.shape[1] == 2 and kp.shape[0] >= 50
+        u, v = np.rint(kp[:, 0]).astype(int), np.rint(kp[:, 1]).astype(int)
+        assert not m.dynamic[v, u].any()
+        assert (f.depth_m[v, u] > 0).mean() > 0.95  # sampled depth may be bilinear at hole edges
+    assert n_kf >= 2
