@@ -70,9 +70,13 @@ class DensifyConfig:
 
 @dataclass(frozen=True, slots=True)
 class SeedConfig:
-    """New Gaussians from a keyframe's depth, where the map does not yet explain the view."""
+    """New Gaussians from a keyframe's tracked features and depth, where the map does not yet
+    explain the view (mapping/seeding.py)."""
 
-    # Back-project every this-many-th pixel of the mapping-resolution depth (grid spacing, px).
+    # Seed at the keyframe's tracked keypoints (Keyframe.keypoints_px) when it has them.
+    use_keypoints: bool = True
+    # Depth-grid spacing (px at the mapping resolution): a grid pixel is seeded when no keypoint
+    # falls in its stride x stride cell, so textureless regions are covered too.
     stride: int = 2
     # A pixel needs new Gaussians if the rendered accumulated alpha is below this ...
     alpha_threshold: float = 0.5
@@ -80,8 +84,12 @@ class SeedConfig:
     depth_rel_threshold: float = 0.1
     # Initial opacity of a new Gaussian.
     init_opacity: float = 0.8
-    # Initial scale = this x (pixel footprint at the measured depth x stride): neighbour spacing.
+    # Initial std-dev = this x mean 3D distance to the `knn` nearest fellow seeds ...
     scale_factor: float = 0.7
+    knn: int = 3
+    # ... clamped to [min_scale_px, max_scale_px] pixel footprints (depth / focal) at the seed.
+    min_scale_px: float = 0.5
+    max_scale_px: float = 8.0
     # Depth range (m) accepted for seeding.
     min_depth_m: float = 0.1
     max_depth_m: float = 10.0
@@ -141,5 +149,11 @@ class MapperConfig:
             raise ConfigError(f"{path}.budget: max_gaussians and iterations must be >= 1")
         if self.budget.min_iterations > self.budget.iterations:
             raise ConfigError(f"{path}.budget.min_iterations: must be <= budget.iterations")
+        sp = self.seed_points
+        if sp.stride < 1 or sp.knn < 1 or not 0.0 < sp.min_scale_px <= sp.max_scale_px:
+            raise ConfigError(f"{path}.seed_points: stride and knn must be >= 1 and "
+                              f"0 < min_scale_px <= max_scale_px, got {sp}")
+        if not 0.0 < sp.init_opacity < 1.0:
+            raise ConfigError(f"{path}.seed_points.init_opacity: must be in (0, 1), got {sp.init_opacity}")
         if self.window_size < 1:
             raise ConfigError(f"{path}.window_size: must be >= 1, got {self.window_size}")

@@ -34,7 +34,7 @@ from rgs_edge.mapping.gaussians import Gaussians
 from rgs_edge.mapping.losses import depth_l1, photometric_loss
 from rgs_edge.mapping.optim import GaussianOptimizer
 from rgs_edge.mapping.rasterizer import Camera, RasterSettings, rasterize, resolve_backend
-from rgs_edge.mapping.seeding import needs_seeds, seed_gaussians
+from rgs_edge.mapping.seeding import keypoints_to_mapping, needs_seeds, seed_gaussians
 
 log = logging.getLogger(__name__)
 
@@ -62,17 +62,24 @@ class TrainView:
         return self.rgb_u8.numel() + 4 * self.depth_m.numel() + m
 
 
-def downscale_keyframe(kf: Keyframe, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def static_depth_full(kf: Keyframe) -> np.ndarray:
+    """(H,W) float32 camera-resolution depth with the keyframe's dynamic pixels 0."""
+    if kf.depth_static_m is not None:
+        return kf.depth_static_m
+    return np.where(kf.mask.dynamic, 0.0, kf.frame.depth_m).astype(np.float32)
+
+
+def downscale_keyframe(kf: Keyframe, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
     """Keyframe -> (rgb (h,w,3) uint8, depth (h,w) float32 with dynamic pixels 0, loss mask (h,w)
-    bool or None) at the size of `intr` (the mapping intrinsics).
+    bool or None, dynamic (h,w) bool) at the size of `intr` (the mapping intrinsics).
 
     Dynamic pixels: if restoration gave rgb_restored, the restored image is the target on every
     pixel; otherwise Keyframe.mask.dynamic is excluded from the photometric loss. Depth always
-    drops dynamic pixels (depth_static_m when present)."""
+    drops dynamic pixels (depth_static_m when present), and dynamic pixels are never seeded."""
     w, h = intr.width, intr.height
     dyn = kf.mask.dynamic
     rgb_src = kf.rgb_restored if kf.rgb_restored is not None else kf.frame.rgb
-    depth_src = kf.depth_static_m if kf.depth_static_m is not None else np.where(dyn, 0.0, kf.frame.depth_m)
+    depth_src = static_depth_full(kf)
     rgb = cv2.resize(np.ascontiguousarray(rgb_src), (w, h), interpolation=cv2.INTER_AREA)
     # Nearest for depth: averaging across an object edge invents depths that exist nowhere.
     depth = cv2.resize(np.ascontiguousarray(depth_src, dtype=np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
@@ -80,7 +87,7 @@ def downscale_keyframe(kf: Keyframe, intr: Intrinsics) -> tuple[np.ndarray, np.n
     dyn_small = cv2.resize(dyn.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0
     depth[dyn_small] = 0.0
     mask = None if kf.rgb_restored is not None or not dyn_small.any() else ~dyn_small
-    return rgb, depth, mask
+    return rgb, depth, mask, dyn_small
 
 
 class GaussianMapper:
@@ -108,6 +115,7 @@ class GaussianMapper:
         self.total_iterations = 0
         self.n_inserted = 0
         self.skipped_holdout = 0
+        self.seeded_keypoints = 0  # Gaussians seeded at tracked keypoints (bench figure)
         self._interrupt = threading.Event()  # the only state shared with other threads
         self._kf_t0_ns = 0
         self._kf_iters = 0
@@ -147,7 +155,7 @@ class GaussianMapper:
             return
         if self.intr is None:
             self.intr = kf.frame.intrinsics.scaled(self.cfg.resolution_scale)
-        rgb, depth, mask = downscale_keyframe(kf, self.intr)
+        rgb, depth, mask, dyn_small = downscale_keyframe(kf, self.intr)
         view = TrainView(
             kf_id=kf.kf_id, frame_id=kf.frame.frame_id, name=kf.frame.name, t_sensor_s=kf.frame.t_sensor_s,
             T_cw=torch.tensor(np.array(kf.pose.T_cw), dtype=torch.float32, device=self.device),
@@ -157,7 +165,10 @@ class GaussianMapper:
         )
         self._add_view(view)
         self.trained.append((view.kf_id, view.frame_id, view.t_sensor_s, view.name))
-        self._seed(view, kf.pose.T_wc)
+        kp_uv = kp_z = None
+        if kf.keypoints_px is not None and self.cfg.seed_points.use_keypoints:
+            kp_uv, kp_z = keypoints_to_mapping(kf.keypoints_px, static_depth_full(kf), self.cfg.resolution_scale)
+        self._seed(view, kf.pose.T_wc, torch.from_numpy(~dyn_small).to(self.device), kp_uv, kp_z)
         self.n_inserted += 1
         self._kf_t0_ns = t0
         self._kf_iters = 0
@@ -269,7 +280,9 @@ class GaussianMapper:
         i = self.intr
         return Camera(view.T_cw, i.fx, i.fy, i.cx, i.cy, i.width, i.height)
 
-    def _seed(self, view: TrainView, T_wc: np.ndarray) -> None:
+    def _seed(self, view: TrainView, T_wc: np.ndarray, static: torch.Tensor,
+              kp_uv: np.ndarray | None, kp_z: np.ndarray | None) -> None:
+        """Seed where the map does not explain `view` and the pixel is static (h,w) bool."""
         depth = view.depth_m
         if len(self.opt):
             with torch.no_grad():
@@ -277,19 +290,19 @@ class GaussianMapper:
             need = needs_seeds(out.alpha, out.depth, depth, self.cfg.seed_points)
         else:
             need = torch.ones_like(depth, dtype=torch.bool)
-        if view.rgb_mask is not None:
-            need &= view.rgb_mask
+        need &= static
         i = self.intr
-        new = seed_gaussians(view.rgb_u8.float() / 255.0, depth, need,
-                             torch.tensor(np.array(T_wc), dtype=torch.float32, device=self.device),
+        new, px = seed_gaussians(view.rgb_u8.float() / 255.0, depth, need, np.asarray(T_wc, dtype=np.float64),
                              i.fx, i.fy, i.cx, i.cy, self.cfg.seed_points, self.cfg.sh_degree,
-                             self.room(), self.gen)
+                             self.room(), self.gen, kp_uv, kp_z)
         if len(new):
             self.opt.edit(None, new)
             self.stats = GradStats(torch.cat([self.stats.grad_sum, torch.zeros(len(new), device=self.device)]),
                                    torch.cat([self.stats.count, torch.zeros(len(new), device=self.device)]),
                                    torch.cat([self.stats.max_radius, torch.zeros(len(new), device=self.device)]))
-        log.debug("kf %d: seeded %d Gaussians (total %d)", view.kf_id, len(new), len(self.opt))
+        self.seeded_keypoints += int(px.from_keypoint.sum())
+        log.debug("kf %d: seeded %d Gaussians (%d at keypoints; total %d)", view.kf_id, len(new),
+                  int(px.from_keypoint.sum()), len(self.opt))
 
     def _pick_view(self) -> TrainView:
         n = len(self.views)

@@ -1,17 +1,32 @@
-"""New Gaussians from a keyframe's depth, only where the current map does not explain the view.
+"""New Gaussians from a keyframe: at its tracked features and on a depth grid, only where the
+current map does not explain the view, sized by the spacing of their neighbours.
 
 A pixel needs new Gaussians if the map's accumulated alpha there is low (nothing rendered) or its
-rendered surface lies well behind the measured depth (something new in front). Candidates are
-taken on a regular pixel grid (`stride`), back-projected with the measured depth, and sized by
-the grid spacing at that depth (the distance to the neighbouring seeds).
+rendered surface lies well behind the measured depth (something new in front) — `needs_seeds`.
+Where it does, seeds are
+1. the tracker's static keypoints with depth (Keyframe.keypoints_px, at most one per mapping
+   pixel, back-projected at their sub-pixel position with the full-resolution depth they were
+   tracked with): corners and edges, where the image has detail to fit;
+2. a regular pixel grid (`stride`) in the cells no keypoint falls in. ORB finds no corners on a
+   flat wall or floor, so seeding at features alone leaves textureless regions empty, and the few
+   iterations a CPU keyframe gets cannot grow Gaussians across them by densification.
+Dynamic pixels never get a seed: the caller's `allowed` mask excludes them, and their depth is 0.
+Each seed's initial size is the mean distance to its k nearest fellow seeds in 3D (3DGS's
+initialisation), clamped to a band of pixel footprints at its depth: a seed among dense features
+stays small, one alone in a sparse region grows to cover the gap.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
+from rgs_edge.core.checks import check_array
+from rgs_edge.errors import ShapeError
 from rgs_edge.mapping.config import SeedConfig
 from rgs_edge.mapping.gaussians import Gaussians, n_sh_coeffs, rgb_to_sh_dc
 
@@ -24,38 +39,155 @@ def needs_seeds(alpha: torch.Tensor, depth_render: torch.Tensor, depth_m: torch.
     return (alpha < cfg.alpha_threshold) | behind
 
 
-def seed_gaussians(rgb: torch.Tensor, depth_m: torch.Tensor, allowed: torch.Tensor, T_wc: torch.Tensor,
-                   fx: float, fy: float, cx: float, cy: float, cfg: SeedConfig, sh_degree: int,
-                   max_new: int, gen: torch.Generator) -> Gaussians:
-    """Gaussians for the grid pixels where `allowed` (H,W) bool and the depth is in range.
+@dataclass(frozen=True, slots=True)
+class SeedPixels:
+    """Where to seed, at the mapping resolution."""
 
-    rgb (H,W,3) float [0,1], depth_m (H,W) float metres, T_wc (4,4) camera -> world.
-    At most max_new (random subset, reproducible through `gen`)."""
-    H, W = depth_m.shape
-    dev, dt = depth_m.device, depth_m.dtype
-    grid = torch.zeros(H, W, dtype=torch.bool, device=dev)
-    o = cfg.stride // 2
-    grid[o::cfg.stride, o::cfg.stride] = True
-    ok = grid & allowed & (depth_m >= cfg.min_depth_m) & (depth_m <= cfg.max_depth_m)
-    vs, us = torch.nonzero(ok, as_tuple=True)
+    uv: np.ndarray  # (N,2) float64 px (u, v), sub-pixel for keypoints, pixel centres for the grid
+    z_m: np.ndarray  # (N,) float64 depth, metres
+    from_keypoint: np.ndarray  # (N,) bool: a tracked keypoint (else a grid pixel)
+
+    def __len__(self) -> int:
+        return int(self.uv.shape[0])
+
+
+def keypoints_to_mapping(keypoints_px: np.ndarray, depth_full_m: np.ndarray,
+                         scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-resolution keypoints -> (uv (M,2) float64 at the mapping resolution, z (M,) float64).
+
+    keypoints_px (N,2) float px (u, v) at camera resolution; depth_full_m (H,W) float metres at
+    camera resolution, dynamic pixels 0. Depth is the full-resolution pixel under the keypoint
+    (the one the tracker used; a downscaled depth mixes surfaces at the corners features sit
+    on). Keypoints outside the image or without depth are dropped. Pixel-centre convention of
+    Intrinsics.scaled: u' = (u + 0.5) s - 0.5."""
+    check_array("keypoints_px", keypoints_px, (None, 2))
+    check_array("depth_full_m", depth_full_m, (None, None))
+    H, W = depth_full_m.shape
+    kp = np.asarray(keypoints_px, dtype=np.float64)
+    iu = np.floor(kp[:, 0] + 0.5).astype(np.int64)
+    iv = np.floor(kp[:, 1] + 0.5).astype(np.int64)
+    inside = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
+    z = np.zeros(len(kp))
+    z[inside] = depth_full_m[iv[inside], iu[inside]]
+    ok = inside & (z > 0) & np.isfinite(z)
+    return (kp[ok] + 0.5) * scale - 0.5, z[ok]
+
+
+def select_seed_pixels(allowed: np.ndarray, depth_m: np.ndarray, kp_uv: np.ndarray | None,
+                       kp_z: np.ndarray | None, cfg: SeedConfig, max_new: int,
+                       gen: torch.Generator) -> SeedPixels:
+    """Keypoints in allowed pixels (one per pixel) plus grid pixels in cells without a keypoint.
+
+    allowed (h,w) bool (needs seeds and static), depth_m (h,w) float metres (0 = invalid or
+    dynamic), kp_uv (M,2) float mapping px and kp_z (M,) metres (keypoints_to_mapping) or None.
+    At most max_new: keypoints first, then a random subset of the grid (reproducible via gen)."""
+    check_array("allowed", allowed, (None, None), bool)
+    h, w = allowed.shape
+    check_array("depth_m", depth_m, (h, w))
+    s = cfg.stride
+    lo, hi = cfg.min_depth_m, cfg.max_depth_m
     if max_new <= 0:
-        vs, us = vs[:0], us[:0]
-    elif vs.numel() > max_new:
-        pick = torch.randperm(vs.numel(), generator=gen)[:max_new].to(dev)
+        e = np.zeros((0, 2))
+        return SeedPixels(e, np.zeros(0), np.zeros(0, dtype=bool))
+    kp_cells = np.zeros(((h + s - 1) // s, (w + s - 1) // s), dtype=bool)
+    k_uv, k_z = np.zeros((0, 2)), np.zeros(0)
+    if kp_uv is not None and cfg.use_keypoints and len(kp_uv):
+        check_array("kp_uv", kp_uv, (None, 2))
+        check_array("kp_z", kp_z, (kp_uv.shape[0],))
+        iu = np.floor(kp_uv[:, 0] + 0.5).astype(np.int64)
+        iv = np.floor(kp_uv[:, 1] + 0.5).astype(np.int64)
+        inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+        ok = inside.copy()
+        ok[inside] = allowed[iv[inside], iu[inside]]
+        ok &= (kp_z >= lo) & (kp_z <= hi)
+        idx = np.nonzero(ok)[0]
+        # One seed per mapping pixel: ORB's pyramid levels report the same corner several times.
+        _, first = np.unique(iv[idx] * w + iu[idx], return_index=True)
+        idx = idx[np.sort(first)][:max_new]
+        k_uv, k_z = kp_uv[idx].astype(np.float64), kp_z[idx].astype(np.float64)
+        kp_cells[iv[idx] // s, iu[idx] // s] = True
+    grid = np.zeros((h, w), dtype=bool)
+    o = s // 2
+    grid[o::s, o::s] = True
+    grid &= allowed & (depth_m >= lo) & (depth_m <= hi)
+    vs, us = np.nonzero(grid)
+    free = ~kp_cells[vs // s, us // s]
+    vs, us = vs[free], us[free]
+    room = max_new - len(k_z)
+    if len(vs) > room:
+        pick = np.sort(torch.randperm(len(vs), generator=gen)[:room].numpy())
         vs, us = vs[pick], us[pick]
-    z = depth_m[vs, us]
-    p_c = torch.stack([(us.to(dt) - cx) / fx * z, (vs.to(dt) - cy) / fy * z, z], -1)
-    means = p_c @ T_wc[:3, :3].T + T_wc[:3, 3]
-    spacing = cfg.scale_factor * cfg.stride * z / (0.5 * (fx + fy))
-    n = means.shape[0]
+    uv = np.concatenate([k_uv, np.stack([us, vs], 1).astype(np.float64)], 0)
+    z = np.concatenate([k_z, depth_m[vs, us].astype(np.float64)])
+    from_kp = np.concatenate([np.ones(len(k_z), dtype=bool), np.zeros(len(vs), dtype=bool)])
+    return SeedPixels(uv, z, from_kp)
+
+
+def back_project(uv: np.ndarray, z_m: np.ndarray, T_wc: np.ndarray, fx: float, fy: float,
+                 cx: float, cy: float) -> np.ndarray:
+    """uv (N,2) px, z_m (N,) metres, T_wc (4,4) -> (N,3) world points, float64."""
+    check_array("uv", uv, (None, 2))
+    check_array("z_m", z_m, (uv.shape[0],))
+    check_array("T_wc", T_wc, (4, 4))
+    p_c = np.stack([(uv[:, 0] - cx) / fx * z_m, (uv[:, 1] - cy) / fy * z_m, z_m], -1)
+    return p_c @ T_wc[:3, :3].T + T_wc[:3, 3]
+
+
+def neighbour_scales(points_w: np.ndarray, z_m: np.ndarray, focal_px: float, cfg: SeedConfig) -> np.ndarray:
+    """Initial std-dev (N,) metres per seed: scale_factor x mean distance to its `knn` nearest
+    fellow seeds in 3D, clamped to [min_scale_px, max_scale_px] pixel footprints (z / f) at its
+    depth. The clamp matters where the 3D spacing says nothing about the pixel to cover: a seed
+    alone (its neighbours across the image), or beside a depth discontinuity (neighbours on the
+    other surface); it also keeps duplicate positions from making zero-size Gaussians.
+
+    points_w (N,3) world metres, z_m (N,) depth metres, focal_px the mean focal length."""
+    check_array("points_w", points_w, (None, 3))
+    n = points_w.shape[0]
+    check_array("z_m", z_m, (n,))
+    foot = z_m / focal_px
+    if n == 0:
+        return np.zeros(0)
+    k = min(cfg.knn, n - 1)
+    if k >= 1:
+        d, _ = cKDTree(points_w).query(points_w, k=k + 1)  # column 0 is the point itself
+        spacing = d[:, 1:].mean(1)
+    else:
+        spacing = np.full(n, np.inf)  # a lone seed: the clamp decides
+    return cfg.scale_factor * np.clip(spacing, cfg.min_scale_px * foot, cfg.max_scale_px * foot)
+
+
+def seed_gaussians(rgb: torch.Tensor, depth_m: torch.Tensor, allowed: torch.Tensor, T_wc: np.ndarray,
+                   fx: float, fy: float, cx: float, cy: float, cfg: SeedConfig, sh_degree: int,
+                   max_new: int, gen: torch.Generator, kp_uv: np.ndarray | None = None,
+                   kp_z: np.ndarray | None = None) -> tuple[Gaussians, SeedPixels]:
+    """(Gaussians, their SeedPixels) at the seed pixels of select_seed_pixels (keypoints, then
+    the grid; Gaussian i is seed pixel i).
+
+    rgb (h,w,3) float [0,1], depth_m (h,w) float metres, allowed (h,w) bool, T_wc (4,4)
+    camera -> world, intrinsics of the mapping resolution; kp_uv (M,2) / kp_z (M,) from
+    keypoints_to_mapping, or None (grid only). Tensors are made on depth_m's device and dtype."""
+    h, w = depth_m.shape
+    if tuple(rgb.shape) != (h, w, 3) or tuple(allowed.shape) != (h, w):
+        raise ShapeError(f"seed_gaussians: rgb {tuple(rgb.shape)} and allowed {tuple(allowed.shape)} "
+                         f"must be ({h}, {w}, 3) and ({h}, {w}) like depth_m")
+    dev, dt = depth_m.device, depth_m.dtype
+    px = select_seed_pixels(allowed.cpu().numpy(), depth_m.cpu().numpy(), kp_uv, kp_z, cfg, max_new, gen)
+    T = np.asarray(T_wc, dtype=np.float64)
+    pts = back_project(px.uv, px.z_m, T, fx, fy, cx, cy)
+    scales = neighbour_scales(pts, px.z_m, 0.5 * (fx + fy), cfg)
+    n = len(px)
+    iu = np.clip(np.floor(px.uv[:, 0] + 0.5).astype(np.int64), 0, w - 1)
+    iv = np.clip(np.floor(px.uv[:, 1] + 0.5).astype(np.int64), 0, h - 1)
+    colour = rgb[torch.from_numpy(iv).to(dev), torch.from_numpy(iu).to(dev)]
     quats = torch.zeros(n, 4, device=dev, dtype=dt)
     quats[:, 0] = 1.0
     logit = math.log(cfg.init_opacity / (1 - cfg.init_opacity))
+    log_s = torch.from_numpy(np.log(scales)).to(device=dev, dtype=dt)
     return Gaussians(
-        means=means,
-        log_scales=torch.log(spacing)[:, None].expand(n, 3).clone(),
+        means=torch.from_numpy(pts).to(device=dev, dtype=dt),
+        log_scales=log_s[:, None].expand(n, 3).clone(),
         quats_wxyz=quats,
         logit_opacities=torch.full((n,), logit, device=dev, dtype=dt),
-        sh_dc=rgb_to_sh_dc(rgb[vs, us]),
+        sh_dc=rgb_to_sh_dc(colour),
         sh_rest=torch.zeros(n, n_sh_coeffs(sh_degree) - 1, 3, device=dev, dtype=dt),
-    )
+    ), px
