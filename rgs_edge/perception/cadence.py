@@ -241,7 +241,8 @@ class MaskScheduler:
         if self.cfg.propagate_flow and last.gray is not None:
             flow = mask_flow(last.gray, cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY), last.mask.dynamic)
         grow = int(round(self.cfg.propagate_grow_px_per_frame * max(age, 0)))
-        return propagate_mask(last.mask, last.depth_m, T_prev_cur, K, frame.frame_id, flow, grow)
+        return propagate_mask(last.mask, last.depth_m, T_prev_cur, K, frame.frame_id, flow, grow,
+                              border_px=self.cfg.propagate_border_px)
 
     def _motion(self, frame: Frame, poses: dict[int, np.ndarray], K: np.ndarray) -> np.ndarray | None:
         """Moving regions at the newest frame whose pose is known, carried to `frame`."""

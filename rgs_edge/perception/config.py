@@ -33,7 +33,7 @@ class SessionConfig:
 
 @dataclass(frozen=True, slots=True)
 class PerceptionConfig:
-    # "none" = no dynamic removal; "external" = --masks DIR only; "selfie" = MediaPipe person
+    # "none" = no dynamic removal (unless combine="motion": the motion check alone); "external" = --masks DIR only; "selfie" = MediaPipe person
     # segmenter (CPU default, committed in models/); "yolov8seg" = YOLOv8-seg (any COCO class).
     detector: Literal["none", "external", "selfie", "yolov8seg"] = "none"
     # Dilation of the dynamic mask (px) before keypoints are dropped. Generous on purpose (as in
@@ -85,6 +85,10 @@ class PerceptionConfig:
     propagate: bool = True
     # Add the mask's own image motion (dense optical flow inside the mask's box) to propagation.
     propagate_flow: bool = False
+    # Mask regions cut by the image edge are taken to continue this far (px) beyond it when
+    # propagated, so the part of a person that walks or pans into view between detections is
+    # masked too (people entering the view were the largest misses at every_n=5). 0 = off.
+    propagate_border_px: int = 0
     # Extra dilation (px) per frame of mask age, covering the object's own unmodelled motion.
     propagate_grow_px_per_frame: float = 1.0
     # On a detection frame, also keep the previous detection propagated to it (union): a person
@@ -150,6 +154,8 @@ class PerceptionConfig:
     def validate(self, path: str = "perception") -> None:
         if self.dilate_px < 0:
             raise ConfigError(f"{path}.dilate_px: must be >= 0, got {self.dilate_px}")
+        if self.propagate_border_px < 0:
+            raise ConfigError(f"{path}.propagate_border_px: must be >= 0, got {self.propagate_border_px}")
         if self.every_n < 1:
             raise ConfigError(f"{path}.every_n: must be >= 1, got {self.every_n}")
         for key in ("selfie_threshold", "yolo_score", "yolo_iou", "yolo_mask_threshold",

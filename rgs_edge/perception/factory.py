@@ -44,10 +44,14 @@ def build_detector(cfg: PerceptionConfig) -> Detector | None:
 
 
 def build_mask_scheduler(cfg: PerceptionConfig, detector: Detector | None) -> MaskScheduler | None:
-    """The perception stage's per-frame mask source; None when there is nothing to compute
-    (no detector and class-only combination). The scheduler is itself a Detector (warmup,
-    detect = mask_for), so it can replace the raw detector in the perception stage."""
-    if detector is None and cfg.combine in ("class",):
+    """The perception stage's per-frame mask source; None when there is nothing to compute.
+
+    Without a detector (perception.detector=none) only combine="motion" computes masks (the
+    motion check alone); any other combination means no removal, as detector=none documents,
+    so a profile's class_or_motion does not turn a "no removal" run into a motion-only one.
+    The scheduler is itself a Detector (warmup, detect = mask_for), so it can replace the raw
+    detector in the perception stage."""
+    if detector is None and cfg.combine != "motion":
         return None
     return MaskScheduler(cfg, detector)
 

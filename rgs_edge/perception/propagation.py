@@ -103,15 +103,47 @@ def mask_flow(gray_prev: np.ndarray, gray_cur: np.ndarray, dynamic_prev: np.ndar
     return flow
 
 
+def extend_beyond_border(dynamic: np.ndarray, depth_m: np.ndarray, K: np.ndarray, border_px: int,
+                         flow: np.ndarray | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """A canvas `border_px` wider on every side on which regions that touch the image border
+    continue beyond it (edge rows/columns replicated: a person cut by the image edge goes on
+    outside the view), with depth and flow replicated the same way and K's principal point moved.
+
+    dynamic (H,W) bool, depth_m (H,W) float32, K (3,3), flow (H,W,2) or None ->
+    ((H+2b,W+2b) bool, (H+2b,W+2b) float32, (3,3), (H+2b,W+2b,2) or None)."""
+    b = int(border_px)
+    pad = lambda a: cv2.copyMakeBorder(a, b, b, b, b, cv2.BORDER_REPLICATE)
+    K_pad = K.astype(np.float64, copy=True)
+    K_pad[0, 2] += b
+    K_pad[1, 2] += b
+    flow_pad = pad(np.ascontiguousarray(flow, np.float32)) if flow is not None else None
+    return pad(dynamic.view(np.uint8)).astype(bool), pad(depth_m), K_pad, flow_pad
+
+
+def touches_border(dynamic: np.ndarray) -> bool:
+    return bool(dynamic[0].any() or dynamic[-1].any() or dynamic[:, 0].any() or dynamic[:, -1].any())
+
+
 def propagate_mask(mask: Mask, depth_m: np.ndarray, T_prev_cur: np.ndarray, K: np.ndarray,
                    frame_id: int, flow: np.ndarray | None = None, grow_px: int = 0,
-                   stride: int = 2) -> Mask:
+                   stride: int = 2, border_px: int = 0) -> Mask:
     """Carry `mask` (detected on the frame whose depth is `depth_m` (H,W) float32) to frame
     `frame_id`. T_prev_cur (4,4): current camera points -> mask's camera (T_wc_prev^-1 T_wc_cur).
     flow (H,W,2) float32 px prev->cur, optional: its warp is added (union) to the geometric one.
-    stride: see warp_mask. Returns a Mask with source "propagated" and the original detections."""
+    stride: see warp_mask. border_px > 0: regions cut by the image edge are assumed to continue
+    that far beyond it (extend_beyond_border), so the part of a person that camera or person
+    motion brings into view is masked too, not only the part the detector saw.
+    Returns a Mask with source "propagated" and the original detections."""
     check_array("K", K, (3, 3))
-    out = warp_mask(mask.dynamic, depth_m, T_prev_cur, K, stride)
-    if flow is not None:
-        out |= flow_warp_mask(mask.dynamic, flow)
+    dyn, depth, K_w, flow_w, b = mask.dynamic, depth_m, K, flow, 0
+    if border_px > 0 and touches_border(dyn):
+        check_image_pair("propagate mask/depth", dyn, depth_m)
+        b = int(border_px)
+        dyn, depth, K_w, flow_w = extend_beyond_border(dyn, depth_m, K, b, flow)
+    out = warp_mask(dyn, depth, T_prev_cur, K_w, stride)
+    if flow_w is not None:
+        out |= flow_warp_mask(dyn, flow_w)
+    if b:
+        out = np.ascontiguousarray(out[b:-b, b:-b])
     return Mask(frame_id, dilate(out, grow_px), mask.detections, "propagated")

@@ -18,6 +18,9 @@ def test_none_and_external_build_nothing():
     assert build_detector(PerceptionConfig(detector="none")) is None
     assert build_detector(PerceptionConfig(detector="external")) is None
     assert build_mask_scheduler(PerceptionConfig(), None) is None
+    # detector=none means no removal, whatever the profile's combination (but "motion" alone)
+    for combine in ("class_or_motion", "class_and_motion"):
+        assert build_mask_scheduler(PerceptionConfig(combine=combine), None) is None
     assert isinstance(build_mask_scheduler(PerceptionConfig(combine="motion"), None), MaskScheduler)
     assert build_restorer(RestorationConfig(enabled=False)) is None
 

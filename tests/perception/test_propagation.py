@@ -85,3 +85,26 @@ def test_splat_zbuffer_nearest_wins_and_bounds():
     zb, win = splat_zbuffer(u, v, z, 4, 4)
     assert zb[1, 1] == 1.0 and win[1, 1] == 1  # three points on (1,1): the nearest
     assert (zb > 0).sum() == 1  # (5,0) and (-3,0) are outside, NaN dropped
+
+
+def test_region_cut_by_the_image_edge_continues_beyond_it():
+    """A box reaching past the left image edge, camera moving left (more of it comes into view):
+    only with border continuation does the propagated mask cover the part that came into view."""
+    long_box = Patch(1.5, -5.0, -0.2, -0.2, 0.3, (255, 0, 0))
+    _, depth_prev, id_prev = render(pose(), [WALL, long_box])
+    _, _, id_cur = render(pose(tx=-0.15), [WALL, long_box])
+    assert id_prev[:, 0].any()  # cut by the left edge
+    truth = id_cur == 1
+    m = Mask(0, id_prev == 1)
+    plain = propagate_mask(m, depth_prev, pose(tx=-0.15), K, 1, stride=1).dynamic
+    cont = propagate_mask(m, depth_prev, pose(tx=-0.15), K, 1, stride=1, border_px=24).dynamic
+    recall = lambda a: (a & truth).sum() / truth.sum()
+    assert recall(plain) < 0.9 < recall(cont)
+    assert mask_iou(cont, truth) > 0.9 and cont.shape == truth.shape
+    # A region away from the edges is untouched by the option.
+    _, depth_box, id_box = render(pose(), [WALL, BOX])
+    inner = Mask(0, id_box == 1)
+    a = propagate_mask(inner, depth_box, pose(tx=0.1), K, 1, stride=1).dynamic
+    b = propagate_mask(inner, depth_box, pose(tx=0.1), K, 1, stride=1, border_px=24).dynamic
+    assert a.any()
+    np.testing.assert_array_equal(a, b)
