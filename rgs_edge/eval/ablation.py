@@ -14,7 +14,7 @@ import logging
 from pathlib import Path
 
 from rgs_edge.errors import ConfigError
-from rgs_edge.eval.runs import fmt_recall, run_and_score
+from rgs_edge.eval.runs import RECALL_HEADER, fmt_recall, run_and_score
 
 log = logging.getLogger(__name__)
 
@@ -68,9 +68,9 @@ def ablation_cli(args) -> int:
         rows.append(("removal (ground-truth masks)", run_and_score(ext, seq, out / "gt_masks", seq / "masks_gt")))
 
     print(f"\nTable VI (ablation) on {seq}")
-    print(f"{'configuration':52s} {'ATE RMSE cm':>12s} {'recall':>7s} {'lost':>6s} {'KFs':>5s}")
+    print(f"{'configuration':52s} {'ATE RMSE cm':>12s} {RECALL_HEADER:>12s} {'lost':>6s} {'KFs':>5s}")
     for label, r in rows:
-        print(f"{label:52s} {r['ate_rmse_cm']:12.3f} {fmt_recall(r):>7s} {r.get('frames_lost', '-')!s:>6s} "
+        print(f"{label:52s} {r['ate_rmse_cm']:12.3f} {fmt_recall(r):>12s} {r.get('frames_lost', '-')!s:>6s} "
               f"{r.get('keyframes', '-')!s:>5s}")
     (out / "ablation.json").write_text(json.dumps([{"configuration": l, **r} for l, r in rows], indent=2))
     return 0

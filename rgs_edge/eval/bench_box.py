@@ -10,9 +10,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from rgs_edge.eval.runs import fmt_recall, run_and_score
+from rgs_edge.eval.runs import RECALL_HEADER, fmt_recall, run_and_score
 
 BENCH_SEED = 1000
+FLOW_PX = 2.0  # the optical-flow motion test's threshold when the profile leaves it off
 
 
 def bench_box_cli(args) -> int:
@@ -36,10 +37,22 @@ def bench_box_cli(args) -> int:
         ("motion only", run_and_score(load_config(args.profile, base + ["perception.combine=motion"]),
                                       seq, out / "motion", None)),
     ]
+    # The CPU profile's motion check is depth-only (its flow test flags walls beside people);
+    # the flow test is what sees a box sliding sideways, so it is shown too when it is off.
+    if load_config(args.profile, base).perception.motion_flow_px == 0:
+        flow = base + [f"perception.motion_flow_px={FLOW_PX}"]
+        rows += [
+            (f"class or motion +flow {FLOW_PX:g}px",
+             run_and_score(load_config(args.profile, flow + ["perception.combine=class_or_motion"]),
+                           seq, out / "class_or_motion_flow", None)),
+            (f"motion only +flow {FLOW_PX:g}px",
+             run_and_score(load_config(args.profile, flow + ["perception.combine=motion"]),
+                           seq, out / "motion_flow", None)),
+        ]
     print(f"\nMoving box (not a person) on {seq}")
-    print(f"{'masks':24s} {'ATE RMSE cm':>12s} {'box recall':>11s} {'IoU':>7s}")
+    print(f"{'masks':28s} {'ATE RMSE cm':>12s} {'box ' + RECALL_HEADER:>16s} {'IoU':>7s}")
     for label, r in rows:
         iou = r.get("iou_pooled")
-        print(f"{label:24s} {r['ate_rmse_cm']:12.3f} {fmt_recall(r):>11s} {('-' if iou is None else f'{iou:.3f}'):>7s}")
+        print(f"{label:28s} {r['ate_rmse_cm']:12.3f} {fmt_recall(r):>16s} {('-' if iou is None else f'{iou:.3f}'):>7s}")
     (out / "box.json").write_text(json.dumps([{"masks": l, **r} for l, r in rows], indent=2))
     return 0

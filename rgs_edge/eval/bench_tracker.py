@@ -13,7 +13,7 @@ import json
 import logging
 from pathlib import Path
 
-from rgs_edge.eval.runs import fmt_recall, run_and_score
+from rgs_edge.eval.runs import RECALL_HEADER, fmt_recall, run_and_score
 
 log = logging.getLogger(__name__)
 
@@ -41,10 +41,10 @@ def bench_tracker_cli(args) -> int:
                      run_and_score(own, seqs["people"], out / "people_own", None)))
 
     print(f"\nTracker accuracy on unseen generated sequences ({frames} frames, 640x480, 30 Hz, seed {BENCH_SEED})")
-    print(f"{'sequence':10s} {'masks':32s} {'ATE RMSE cm':>12s} {'recall':>7s} {'matched':>8s} {'lost':>6s} {'KFs':>5s} {'trk p50 ms':>11s}")
+    print(f"{'sequence':10s} {'masks':32s} {'ATE RMSE cm':>12s} {RECALL_HEADER:>12s} {'matched':>8s} {'lost':>6s} {'KFs':>5s} {'trk p50 ms':>11s}")
     for seq, how, r in rows:
         p50 = r.get("tracker_p50_ms")
-        print(f"{seq:10s} {how:32s} {r['ate_rmse_cm']:12.3f} {fmt_recall(r):>7s} {r['n_matched']:8d} "
+        print(f"{seq:10s} {how:32s} {r['ate_rmse_cm']:12.3f} {fmt_recall(r):>12s} {r['n_matched']:8d} "
               f"{r.get('frames_lost', '-')!s:>6s} {r.get('keyframes', '-')!s:>5s} "
               f"{(f'{p50:.1f}' if p50 is not None else '-'):>11s}")
     (out / "accuracy.json").write_text(json.dumps([{"sequence": s, "masks": h, **r} for s, h, r in rows], indent=2))

@@ -63,7 +63,12 @@ def run_and_score(cfg, seq: Path, out: Path, masks: Path | None) -> dict:
     return row
 
 
+RECALL_HEADER = "recall px/fr"
+
+
 def fmt_recall(row: dict) -> str:
-    """'0.913' or '-' for a table cell."""
-    v = row.get("recall_per_frame")
-    return "-" if v is None else f"{v:.3f}"
+    """'0.984/0.945' (dynamic-pixel recall pooled over the run / mean of per-frame recalls) or
+    '-' for a table cell: pooled is the fraction of all dynamic pixels masked, the per-frame mean
+    weighs a person half out of view as much as one filling the frame."""
+    p, f = row.get("recall_pooled"), row.get("recall_per_frame")
+    return "-" if p is None or f is None else f"{p:.3f}/{f:.3f}"
