@@ -102,6 +102,7 @@ class MaskScheduler:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="rgs-detector") \
             if (cfg.detect_async and detector is not None) else None
         self._error_logged = False
+        self._motion_reject_logged = False
         self.counts: Counter = Counter()
         self.last_ms: dict[str, float] = {}
 
@@ -167,7 +168,7 @@ class MaskScheduler:
         t2 = time.perf_counter_ns()
         motion = None
         if self.cfg.combine != "class":
-            motion = self._motion(frame, poses, K)
+            motion = self._sane_motion(frame, self._motion(frame, poses, K), cls)
         self._depths.append((frame.frame_id, frame.depth_m, frame.rgb))
         t3 = time.perf_counter_ns()
         self.last_ms = {"detect": (t1 - t0) / 1e6, "propagate": (t2 - t1) / 1e6, "motion": (t3 - t2) / 1e6}
@@ -179,6 +180,27 @@ class MaskScheduler:
         source = "motion" if self.cfg.combine == "motion" or cls is None else cls.source
         self.counts[source] += 1
         return Mask(frame.frame_id, dyn, cls.detections if cls is not None else (), source)
+
+    def _sane_motion(self, frame: Frame, motion: np.ndarray | None, cls: Mask | None) -> np.ndarray | None:
+        """The motion regions, or None when what they add beyond the class mask covers more
+        than perception.motion_max_fraction of the image. The check measures motion against
+        the tracked pose, so a pose error makes the static world "move"; masking it would
+        take the tracker's static features and make the next pose worse, a feedback loop (the
+        test drives it with a wrong pose). Counted as motion_rejected, logged once."""
+        if motion is None or self.cfg.motion_max_fraction >= 1.0:
+            return motion
+        extra = motion & ~cls.dynamic if cls is not None else motion
+        frac = np.count_nonzero(extra) / extra.size
+        if frac <= self.cfg.motion_max_fraction:
+            return motion
+        self.counts["motion_rejected"] += 1
+        if not self._motion_reject_logged:
+            log.warning("frame %d (%s): motion check flags %.0f %% of the image beyond the class mask "
+                        "(perception.motion_max_fraction %.2f): taken as a pose error, not used; "
+                        "further rejections counted (perception_counts.motion_rejected)",
+                        frame.frame_id, frame.name or "-", 100 * frac, self.cfg.motion_max_fraction)
+            self._motion_reject_logged = True
+        return None
 
     def detect(self, frame: Frame) -> Mask:
         """Detector protocol: the scheduler can stand where a raw detector is expected."""

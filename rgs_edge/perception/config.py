@@ -146,6 +146,12 @@ class PerceptionConfig:
     # (generated `box`: false-positive image fraction 0.014 at 0.03, 0.005 at 0.1).
     motion_flow_surface_fraction: float = 0.1
 
+    # Motion regions adding more than this fraction of the image beyond the class mask are taken
+    # for a pose error (the static world "moving") and not used for that frame (counted as
+    # motion_rejected): masking them would starve the tracker and make the next pose worse.
+    # A pushed box or a carried bag covers far less. 1 = never reject.
+    motion_max_fraction: float = 0.3
+
     # --- bad model output / model errors ---
     # "stop" = raise ModelError and stop the run; "fallback" = log once, then carry on with the
     # propagated mask (or an empty mask when none exists) and count the frames affected.
@@ -160,7 +166,7 @@ class PerceptionConfig:
             raise ConfigError(f"{path}.every_n: must be >= 1, got {self.every_n}")
         for key in ("selfie_threshold", "yolo_score", "yolo_iou", "yolo_mask_threshold",
                     "motion_region_fraction", "motion_surface_fraction",
-                    "motion_flow_surface_fraction"):
+                    "motion_flow_surface_fraction", "motion_max_fraction"):
             v = getattr(self, key)
             if not 0.0 <= v <= 1.0:
                 raise ConfigError(f"{path}.{key}: must be within 0..1, got {v}")

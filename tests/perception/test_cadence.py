@@ -226,3 +226,23 @@ def test_pose_wait_is_bounded_when_the_tracker_never_reports():
     sched.mask_for(frames[0])
     m = sched.mask_for(frames[1])  # frame 0 never reported: waits 50 ms, then goes on
     assert m.dynamic.any() and sched.counts["pose_wait_timeouts"] == 1
+
+
+def test_motion_from_a_wrong_pose_is_rejected_not_masked():
+    """Poses reported 30 cm off in depth make the wall 'move' in the motion check: those regions
+    are rejected (counted), the class mask is kept, and the static world is not masked."""
+    frames, truth, poses = _sequence(8)
+    wrong = {i: pose(tx=0.02 * i, tz=(0.3 if i >= 4 else 0.0), rot=(0, 0.004 * i, 0)) for i in range(8)}
+    cfg = PerceptionConfig(every_n=5, combine="class_or_motion", motion_min_region_px=30,
+                           motion_downscale=1, pose_lag_frames=0)
+    unguarded = _run(MaskScheduler(dataclasses.replace(cfg, motion_max_fraction=1.0), OracleDetector(truth)),
+                     frames, wrong)
+    extra = (unguarded[-1].dynamic & ~truth[7]).mean()
+    assert extra > cfg.motion_max_fraction, extra  # the wall taken for a moving object
+    sched = MaskScheduler(cfg, OracleDetector(truth))
+    masks = _run(sched, frames, wrong)
+    assert sched.counts["motion_rejected"] >= 1
+    for i, m in enumerate(masks):
+        assert (m.dynamic & truth[i]).sum() > 0.85 * truth[i].sum(), i  # the person still masked
+        # never more of the wall than the guard allows (+ the propagation's own error)
+        assert (m.dynamic & ~truth[i]).mean() < cfg.motion_max_fraction + 0.05, i
