@@ -1,14 +1,17 @@
 """Mapper benchmark: map a sequence with known poses, under the profile's budgets, and report.
 
-Poses: ground truth from the sequence's groundtruth.txt (nearest timestamp), so the figures are
-the mapper's own, independent of tracking error; OUT/trajectory.txt is written from them so
-render_run/eval_render read the run like any other. (A full-pipeline run with the tracker's
-poses is `rgs-edge run` + `rgs-edge eval render`.)
-Keyframes: every `keyframe_every`-th frame, never a held-out one (frame_id % 5 == 0).
-Dynamic pixels: with removal, the ground-truth masks (masks_gt/ or masks_dir) are the keyframes'
-masks (an oracle detector: this measures the mapper's handling of masks, not perception);
-without removal, empty masks, so people are mapped.
-Offline mode: after each keyframe the mapper refines until its per-keyframe budget is spent.
+bench_mapper: poses are the ground truth from the sequence's groundtruth.txt (nearest
+timestamp), so the figures are the mapper's own, independent of tracking error; OUT/trajectory.txt
+is written from them so render_run/eval_render read the run like any other. Keyframes: every
+`keyframe_every`-th frame, never a held-out one (frame_id % 5 == 0).
+bench_mapper_tracked: the real pipeline (run_pipeline's parts: perception, tracker, restoration,
+mapper threads) with the tracker's keyframes and poses, then eval_render of that run. Held-out
+frames are every 5th frame that is not a keyframe, as GS-SLAM evaluations do (MonoGS renders
+every 5th frame and skips the keyframes): no evaluated frame is ever trained on. The mapper
+keeps every keyframe the tracker makes by default, because the tracker's max-interval rule
+spaces keyframes 20 frames apart, so once one falls on a multiple of 5 the next ones do too:
+skipping them (mapper.holdout_every=5, the strict variant, also supported) dropped 40-100 % of
+the keyframes in our runs and left whole stretches of the sequence unmapped.
 """
 
 from __future__ import annotations
@@ -58,13 +61,19 @@ class MapperBenchResult:
     wall_s: float
     rss_quartiles_mb: list
     eval: dict
+    poses: str = "ground truth"
+    kf_seeded_keypoints: int = 0
+    keyframes_held_out: int = 0
 
     @property
     def text(self) -> str:
         e = self.eval
         return "\n".join([
-            f"mapper bench {self.sequence} (removal {'on' if self.removal else 'off'}) -> {self.out_dir}",
-            f"  {self.frames} frames, {self.keyframes} keyframes at {self.resolution}, wall {self.wall_s:.1f} s",
+            f"mapper bench {self.sequence} ({self.poses} poses, removal {'on' if self.removal else 'off'})"
+            f" -> {self.out_dir}",
+            f"  {self.frames} frames, {self.keyframes} keyframes trained at {self.resolution}"
+            f" ({self.keyframes_held_out} held-out keyframes not trained on), wall {self.wall_s:.1f} s,"
+            f" {self.kf_seeded_keypoints} Gaussians seeded at tracked keypoints",
             f"  mapping time per keyframe: p50 {self.kf_time_p50_s:.2f} s  p95 {self.kf_time_p95_s:.2f} s  "
             f"max {self.kf_time_max_s:.2f} s  (budget {self.budget_time_s:.2f} s, "
             f"{self.budget_iterations} it; median {self.kf_iterations_p50:.0f} it)",
@@ -172,9 +181,19 @@ def bench_mapper(sequence: str, out_dir: Path, cfg=None, *, max_frames: int | No
     # ru_maxrss (KiB on Linux) also sees peaks between the samples above.
     peak = max(peak, rss_end, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
     ev = eval_render(out, open_source(sequence, cfg), cfg, masks_dir=masks_dir, out_dir=out)
+    return _result(mapper, cfg, out, sequence=sequence, removal=removal, frames=n_frames, keyframes=n_kf,
+                   resolution=res, peak=peak, rss0=rss0, rss_end=rss_end, wall=wall, counts=counts,
+                   rss_kf=rss_kf, ev=ev)
+
+
+def _result(mapper: GaussianMapper, cfg, out: Path, *, sequence: str, removal: bool, frames: int,
+            keyframes: int, resolution: str, peak: float, rss0: float, rss_end: float, wall: float,
+            counts: list[int], rss_kf: list[float], ev: dict, poses: str = "ground truth") -> MapperBenchResult:
+    """The figures of a finished mapping run; also written to OUT/bench_mapper.json."""
     kt = np.array(mapper.kf_time_s) if mapper.kf_time_s else np.zeros(1)
     result = MapperBenchResult(
-        sequence=sequence, out_dir=str(out), removal=removal, frames=n_frames, keyframes=n_kf, resolution=res,
+        sequence=sequence, out_dir=str(out), removal=removal, frames=frames, keyframes=keyframes,
+        resolution=resolution,
         kf_time_p50_s=float(np.percentile(kt, 50)), kf_time_p95_s=float(np.percentile(kt, 95)),
         kf_time_max_s=float(kt.max()), budget_time_s=cfg.mapper.budget.time_s,
         budget_iterations=cfg.mapper.budget.iterations,
@@ -183,23 +202,72 @@ def bench_mapper(sequence: str, out_dir: Path, cfg=None, *, max_frames: int | No
         max_gaussians=cfg.mapper.budget.max_gaussians, peak_rss_mb=peak, rss_start_mb=rss0,
         rss_end_mb=rss_end, mapper_memory_mb=mapper.memory_estimate_mb(), wall_s=wall,
         rss_quartiles_mb=[rss_kf[max(0, int(round(q * len(rss_kf))) - 1)] for q in (0.25, 0.5, 0.75, 1.0)]
-        if rss_kf else [], eval=ev)
+        if rss_kf else [], eval=ev, poses=poses, kf_seeded_keypoints=mapper.seeded_keypoints,
+        keyframes_held_out=mapper.skipped_holdout)
     d = dataclasses.asdict(result)
     d["gaussians_per_keyframe"] = counts
     d["kf_time_s"] = mapper.kf_time_s
+    d["kf_iterations"] = mapper.kf_iterations
     d["rss_per_keyframe_mb"] = rss_kf
     (out / "bench_mapper.json").write_text(json.dumps(d, indent=2))
     return result
 
 
+def bench_mapper_tracked(sequence: str, out_dir: Path, cfg, *, max_frames: int | None = None,
+                         masks_dir: Path | None = None) -> MapperBenchResult:
+    """Run the whole pipeline on `sequence` (cfg: a RunConfig with mapper.enabled) into out_dir,
+    then eval_render it at the run's own (tracker) trajectory; held-out = frame_id % 5 == 0 and
+    not trained on (cfg.mapper.holdout_every=5 also keeps such keyframes out of training). masks_dir: ground-truth masks for the static-pixel metrics only (the pipeline
+    uses its own detector). Returns the same figures as bench_mapper; RSS figures are of the
+    whole process (tracker, perception and mapper threads together)."""
+    from rgs_edge.errors import ConfigError
+    from rgs_edge.runtime.pipeline import build_parts, run_parts
+    from rgs_edge.sources.factory import open_source
+
+    if not cfg.mapper.enabled:
+        raise ConfigError("bench_mapper_tracked: mapper.enabled is false; set mapper.enabled=true")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    proc = psutil.Process()
+    rss0 = proc.memory_info().rss / 2**20
+    t0 = time.perf_counter_ns()
+    parts = build_parts(cfg, sequence, None, out)
+    mapper = parts.mapper
+    summary = run_parts(cfg, parts, out, max_frames=max_frames, progress=False)
+    wall = (time.perf_counter_ns() - t0) / 1e9
+    rss_end = proc.memory_info().rss / 2**20
+    peak = max(rss_end, _report_peak_rss(out))
+    res = f"{mapper.intr.width}x{mapper.intr.height}" if mapper.intr is not None else ""
+    src = open_source(sequence, cfg)
+    seq_dir = getattr(src, "sequence_dir", None)
+    if masks_dir is None and seq_dir is not None and (Path(seq_dir) / "masks_gt").is_dir():
+        masks_dir = Path(seq_dir) / "masks_gt"
+    ev = eval_render(out, src, cfg, masks_dir=masks_dir, out_dir=out)
+    return _result(mapper, cfg, out, sequence=sequence, removal=cfg.perception.detector != "none",
+                   frames=summary.frames_processed, keyframes=len(mapper.trained), resolution=res,
+                   peak=peak, rss0=rss0, rss_end=rss_end, wall=wall, counts=[len(mapper.opt)], rss_kf=[],
+                   ev=ev, poses="tracker")
+
+
+def _report_peak_rss(run_dir: Path) -> float:
+    """Peak RSS (MiB) the run's profiler sampled (report.json), 0 when absent."""
+    p = run_dir / "report.json"
+    if not p.is_file():
+        return 0.0
+    rss = json.loads(p.read_text()).get("resources", {}).get("rss_mb", {})
+    return float(rss.get("max") or 0.0)
+
+
 def bench_mapper_dynamic(static_seq: str, people_seq: str, out_dir: Path, cfg=None, *,
-                         max_frames: int | None = None, keyframe_every: int = 3) -> tuple[str, list[MapperBenchResult]]:
+                         max_frames: int | None = None, keyframe_every: int = 3,
+                         static_result: MapperBenchResult | None = None) -> tuple[str, list[MapperBenchResult]]:
     """The 'no ghosts' comparison: static sequence, people sequence with removal, and without.
 
     Returns (side-by-side text, the three results). Background PSNR = held-out PSNR over the
-    static pixels of the ground-truth masks."""
+    static pixels of the ground-truth masks. static_result: the static run, if already done."""
     out = Path(out_dir)
-    runs = [bench_mapper(static_seq, out / "static", cfg, max_frames=max_frames, keyframe_every=keyframe_every),
+    runs = [static_result or bench_mapper(static_seq, out / "static", cfg, max_frames=max_frames,
+                                          keyframe_every=keyframe_every),
             bench_mapper(people_seq, out / "people_removal", cfg, max_frames=max_frames,
                          keyframe_every=keyframe_every, removal=True),
             bench_mapper(people_seq, out / "people_no_removal", cfg, max_frames=max_frames,
