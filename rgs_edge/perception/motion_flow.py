@@ -7,7 +7,10 @@ with the flow that the tracked relative pose and the current depth predict for a
 the difference (px) is the object's own motion. Flow is only trusted where the image has
 texture (structure tensor's smaller eigenvalue): in flat areas any flow fits, and the median of
 the residual over the image is removed first (a small rotation error of the tracked pose shifts
-every pixel alike and must not mark the whole frame).
+every pixel alike and must not mark the whole frame). That median is taken over the pixels whose
+residual is already small (DEBIAS_MAX_PX): a person walking close to the camera can fill half
+the image, and a plain median then follows the person's motion (34 px on a generated `people`
+frame) and marks the whole static background as moving.
 """
 
 from __future__ import annotations
@@ -17,6 +20,11 @@ import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.perception.warp import backproject, transform_project
+
+# Residuals (px at the check's resolution) that a small pose error explains; only these enter
+# the debias median. A larger uniform shift is a tracking failure, not something to correct
+# (and the scheduler's motion_max_fraction guard drops what it flags).
+DEBIAS_MAX_PX = 3.0
 
 
 def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray) -> np.ndarray:
@@ -63,8 +71,10 @@ def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np
     pred = predicted_flow(depth_cur_m, T_ref_cur, K)
     r = obs - pred
     ok = np.isfinite(r[..., 0]) & textured(gray_cur, min_eig)
-    if debias and np.count_nonzero(ok) > 100:
-        r -= np.median(r[ok], axis=0)
+    if debias:
+        small = ok & (np.linalg.norm(np.nan_to_num(r), axis=-1) < DEBIAS_MAX_PX)
+        if np.count_nonzero(small) > 100:
+            r -= np.median(r[small], axis=0)
     mag = np.linalg.norm(r, axis=-1).astype(np.float32)
     mag[~ok] = np.nan
     return mag

@@ -69,3 +69,20 @@ def test_flow_vote_needs_verdicts_and_majority():
     assert m[12:18, 12:18].all()
     assert not m[32, 5] and not m[30, 30]
     assert not m[0:5, 30:40].any()  # no verdicts: nothing
+
+
+def test_object_filling_most_of_the_view_does_not_shift_the_background():
+    """A face covering ~60 % of the image slides 12 cm (~8 px): the debias median must follow
+    the static wall, not the object, or the whole wall would be flagged as moving."""
+    big_a = Patch(2.0, -1.1, 0.7, -0.8, 0.8, (0, 255, 0))
+    big_b = Patch(2.0, -0.98, 0.82, -0.8, 0.8, (0, 255, 0))
+    T_ref, T_cur = pose(), pose(tx=0.02)
+    rgb_r, _, _ = render(T_ref, [WALL, big_a])
+    rgb_c, d_c, id_c = render(T_cur, [WALL, big_b])
+    gray = lambda x: cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)
+    assert (id_c == 1).mean() > 0.5
+    res = flow_residual_px(gray(rgb_c), gray(rgb_r), d_c, invert_T(T_ref) @ T_cur, K, 1e-3)
+    wall = cv2.erode((id_c == 0).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & np.isfinite(res)
+    face = cv2.erode((id_c == 1).astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & np.isfinite(res)
+    assert wall.sum() > 500 and face.sum() > 200
+    assert np.median(res[wall]) < 0.5 and np.median(res[face]) > 2.0
