@@ -14,8 +14,9 @@ perception:
   propagate_border_px: 32
   # The selfie model knows people, not what they carry (a helmet, a bag): the depth motion
   # check adds what moves. Its optical-flow test is off here: beside people walking close to
-  # the camera it flags whole walls (up to 44 % of a frame of generated `people`, ground-truth
-  # poses); `rgs-edge bench box` shows it on the sliding box.
+  # the camera it flags fine-textured floor (DIS flow is unreliable on gravel, up to 22 % of a
+  # frame of generated `people` with ground-truth poses); `rgs-edge bench box` shows it on the
+  # sliding box.
   combine: class_or_motion
   motion_flow_px: 0.0
   # Generated `people`, 300 frames, ATE cm own masks / ground-truth masks / no removal, and
