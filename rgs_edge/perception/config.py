@@ -88,7 +88,7 @@ class PerceptionConfig:
     # Mask regions cut by the image edge are taken to continue this far (px) beyond it when
     # propagated, so the part of a person that walks or pans into view between detections is
     # masked too (people entering the view were the largest misses at every_n=5). 0 = off.
-    propagate_border_px: int = 0
+    propagate_border_px: int = 32
     # Extra dilation (px) per frame of mask age, covering the object's own unmodelled motion.
     propagate_grow_px_per_frame: float = 1.0
     # On a detection frame, also keep the previous detection propagated to it (union): a person
