@@ -33,3 +33,11 @@ restoration:
   enabled: false            # keyframe restoration feeds the mapper; enable with the mapper
 mapper:
   enabled: false            # --set mapper.enabled=true restoration.enabled=true maps at 1/4 res
+  budget:
+    # Iteration-based here: each keyframe gets exactly its 60 iterations before the next one is
+    # taken (offline, the tracker waits for the capped keyframe queue), so a run's map does not
+    # depend on how loaded the shared CPU is; time_s only caps a keyframe (~2 s unloaded at
+    # 160x120; 10-40 s were seen at load 6-7). A time budget of 2 s gave 6-60 iterations.
+    iterations: 60
+    min_iterations: 60
+    time_s: 30.0

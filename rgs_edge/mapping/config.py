@@ -110,6 +110,13 @@ class MapperConfig:
     sh_degree: int = 0
     # Weight of (1 - SSIM) in the photometric loss: L = (1 - l) L1 + l (1 - SSIM).
     ssim_lambda: float = 0.2
+    # Photometric weight of a keyframe's restored (dynamic) pixels relative to observed ones.
+    # Restoration fills them with reprojected earlier views and inpainting guesses; a low weight
+    # lets any keyframe that really saw the surface win, while a surface no keyframe saw still
+    # learns the restored guess. 1 = train on the restored image as on an observation, 0 =
+    # dynamic pixels out of the loss. (A detector's false positive on a static poster,
+    # restored at weight 1 in every keyframe, cost 7 dB held-out on synth:static.)
+    restored_weight: float = 0.1
     # Weight of the depth L1 term (metres) added to the photometric loss.
     depth_weight: float = 0.1
     # Keyframes in the current window (the newest ones, sampled with `window_prob`) ...
@@ -143,6 +150,8 @@ class MapperConfig:
             raise ConfigError(f"{path}.sh_degree: must be 0..3, got {self.sh_degree}")
         if not 0.0 <= self.ssim_lambda <= 1.0:
             raise ConfigError(f"{path}.ssim_lambda: must be in [0, 1], got {self.ssim_lambda}")
+        if not 0.0 <= self.restored_weight <= 1.0:
+            raise ConfigError(f"{path}.restored_weight: must be in [0, 1], got {self.restored_weight}")
         if self.tile_size < 1:
             raise ConfigError(f"{path}.tile_size: must be >= 1, got {self.tile_size}")
         if self.budget.max_gaussians < 1 or self.budget.iterations < 1:

@@ -35,7 +35,8 @@ def ssim_map(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 
 
 
 def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    """Mean of x (H,W) or (H,W,C) over pixels where mask (H,W) bool is True (all if None)."""
+    """Mean of x (H,W) or (H,W,C) over pixels where mask (H,W) bool is True (all if None);
+    a float mask (H,W) gives the weighted mean sum(w x) / sum(w)."""
     if mask is None:
         return x.mean()
     m = mask.to(x.dtype)
@@ -46,7 +47,8 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
 
 def photometric_loss(render: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None,
                      ssim_lambda: float) -> torch.Tensor:
-    """(1 - l) L1 + l (1 - SSIM) over mask; render/target (H,W,3) in [0,1]."""
+    """(1 - l) L1 + l (1 - SSIM) over mask (H,W) bool, or weighted by it (H,W) float;
+    render/target (H,W,3) in [0,1]."""
     l1 = masked_mean((render - target).abs(), mask)
     if ssim_lambda == 0.0:
         return l1

@@ -54,11 +54,11 @@ class TrainView:
     T_cw: torch.Tensor  # (4,4)
     rgb_u8: torch.Tensor  # (h,w,3) uint8 target (restored where restoration gave one)
     depth_m: torch.Tensor  # (h,w) float32, 0 = invalid or dynamic
-    rgb_mask: torch.Tensor | None  # (h,w) bool pixels in the photometric loss; None = all
+    rgb_weight: torch.Tensor | None  # (h,w) float32 per-pixel photometric weight; None = all 1
 
     @property
     def nbytes(self) -> int:
-        m = 0 if self.rgb_mask is None else self.rgb_mask.numel()
+        m = 0 if self.rgb_weight is None else 4 * self.rgb_weight.numel()
         return self.rgb_u8.numel() + 4 * self.depth_m.numel() + m
 
 
@@ -69,13 +69,15 @@ def static_depth_full(kf: Keyframe) -> np.ndarray:
     return np.where(kf.mask.dynamic, 0.0, kf.frame.depth_m).astype(np.float32)
 
 
-def downscale_keyframe(kf: Keyframe, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
-    """Keyframe -> (rgb (h,w,3) uint8, depth (h,w) float32 with dynamic pixels 0, loss mask (h,w)
-    bool or None, dynamic (h,w) bool) at the size of `intr` (the mapping intrinsics).
+def downscale_keyframe(kf: Keyframe, intr: Intrinsics, restored_weight: float = 0.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Keyframe -> (rgb (h,w,3) uint8, depth (h,w) float32 with dynamic pixels 0, photometric
+    weight (h,w) float32 or None (= 1 everywhere), dynamic (h,w) bool) at the size of `intr`
+    (the mapping intrinsics).
 
-    Dynamic pixels: if restoration gave rgb_restored, the restored image is the target on every
-    pixel; otherwise Keyframe.mask.dynamic is excluded from the photometric loss. Depth always
-    drops dynamic pixels (depth_static_m when present), and dynamic pixels are never seeded."""
+    Dynamic pixels: if restoration gave rgb_restored, it is the target and its dynamic pixels
+    weigh `restored_weight`; otherwise they weigh 0 (out of the loss). Depth always drops
+    dynamic pixels (depth_static_m when present), and dynamic pixels are never seeded."""
     w, h = intr.width, intr.height
     dyn = kf.mask.dynamic
     rgb_src = kf.rgb_restored if kf.rgb_restored is not None else kf.frame.rgb
@@ -86,8 +88,11 @@ def downscale_keyframe(kf: Keyframe, intr: Intrinsics) -> tuple[np.ndarray, np.n
     # A low-res pixel is dynamic if any of its full-res pixels is.
     dyn_small = cv2.resize(dyn.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0
     depth[dyn_small] = 0.0
-    mask = None if kf.rgb_restored is not None or not dyn_small.any() else ~dyn_small
-    return rgb, depth, mask, dyn_small
+    weight = None
+    if dyn_small.any():
+        w_dyn = restored_weight if kf.rgb_restored is not None else 0.0
+        weight = np.where(dyn_small, np.float32(w_dyn), np.float32(1.0)).astype(np.float32)
+    return rgb, depth, weight, dyn_small
 
 
 class GaussianMapper:
@@ -155,13 +160,13 @@ class GaussianMapper:
             return
         if self.intr is None:
             self.intr = kf.frame.intrinsics.scaled(self.cfg.resolution_scale)
-        rgb, depth, mask, dyn_small = downscale_keyframe(kf, self.intr)
+        rgb, depth, weight, dyn_small = downscale_keyframe(kf, self.intr, self.cfg.restored_weight)
         view = TrainView(
             kf_id=kf.kf_id, frame_id=kf.frame.frame_id, name=kf.frame.name, t_sensor_s=kf.frame.t_sensor_s,
             T_cw=torch.tensor(np.array(kf.pose.T_cw), dtype=torch.float32, device=self.device),
             rgb_u8=torch.from_numpy(rgb).to(self.device),
             depth_m=torch.from_numpy(depth).to(self.device),
-            rgb_mask=None if mask is None else torch.from_numpy(mask).to(self.device),
+            rgb_weight=None if weight is None else torch.from_numpy(weight).to(self.device),
         )
         self._add_view(view)
         self.trained.append((view.kf_id, view.frame_id, view.t_sensor_s, view.name))
@@ -318,7 +323,7 @@ class GaussianMapper:
         self.opt.zero_grad()
         out = rasterize(self.opt.gaussians(), self._camera(view), self.raster)
         target = view.rgb_u8.float() / 255.0
-        loss = photometric_loss(out.rgb, target, view.rgb_mask, cfg.ssim_lambda)
+        loss = photometric_loss(out.rgb, target, view.rgb_weight, cfg.ssim_lambda)
         if cfg.depth_weight > 0:
             loss = loss + cfg.depth_weight * depth_l1(out.depth, view.depth_m, None)
         out.retain_means2d_grad()

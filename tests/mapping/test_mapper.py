@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
 import pytest
 import torch
 
-from rgs_edge.core.types import Intrinsics
+from rgs_edge.core.types import Intrinsics, Mask
 from rgs_edge.mapping.base import Mapper
 from rgs_edge.mapping.config import BudgetConfig, DensifyConfig, MapperConfig
 from rgs_edge.mapping.export import load_ply
@@ -177,3 +178,46 @@ def test_accepts_keyframes_once_the_budget_cannot_fit_an_iteration(frames):
     m._kf_spent_s = 60.0 - 1e-6  # as if the keyframe's time were spent with 1 iteration done
     assert m.refine(0.0).iterations == 0
     assert m.accepts_keyframes()
+
+
+def _restored_badly(kf, box):
+    """kf with `box` flagged dynamic and 'restored' as flat magenta (a wrong inpainting guess)."""
+    x0, y0, x1, y1 = box
+    dyn = np.zeros(kf.frame.rgb.shape[:2], bool)
+    dyn[y0:y1, x0:x1] = True
+    restored = np.array(kf.frame.rgb, copy=True)
+    restored[y0:y1, x0:x1] = (255, 0, 255)
+    return dataclasses.replace(kf, mask=Mask(kf.kf_id, dyn, (), "external"), rgb_restored=restored)
+
+
+def test_downscale_keyframe_weights_restored_pixels(frames):
+    from rgs_edge.mapping.mapper import downscale_keyframe
+
+    kf = _restored_badly(frames[0], (8, 4, 16, 12))
+    rgb, depth, weight, dyn = downscale_keyframe(kf, INTR, 0.25)
+    assert dyn[4:12, 8:16].all() and dyn.sum() == 64
+    assert (weight[dyn] == 0.25).all() and (weight[~dyn] == 1.0).all()
+    assert (depth[dyn] == 0).all() and (rgb[dyn] == (255, 0, 255)).all()
+    kf_plain = dataclasses.replace(kf, rgb_restored=None)
+    assert (downscale_keyframe(kf_plain, INTR, 0.25)[2][dyn] == 0.0).all()  # not restored: out of the loss
+    assert downscale_keyframe(frames[0], INTR, 0.25)[2] is None  # nothing dynamic: weight 1 everywhere
+
+
+def test_observed_pixels_outweigh_restored_guesses(frames):
+    # A static patch falsely flagged and badly restored in half the keyframes, observed in the
+    # other half: with a low restored weight the map shows what was observed.
+    box = (10, 6, 22, 18)
+    kfs = [(_restored_badly(kf, box) if i % 2 else kf) for i, kf in enumerate(frames[1:7])]
+    err = {}
+    for w in (0.1, 1.0):
+        m = GaussianMapper(_cfg(restored_weight=w))
+        for kf in kfs:
+            m.insert_keyframe(kf)
+            m.refine(60.0)
+        x0, y0, x1, y1 = box
+        cam = Camera.from_numpy(frames[0].pose.T_cw, m.intr)
+        with torch.no_grad():
+            out = rasterize(m.gaussians(), cam, m.raster)
+        real = torch.from_numpy(np.array(frames[0].frame.rgb)).float() / 255.0
+        err[w] = float((out.rgb.clamp(0, 1) - real)[y0 + 2:y1 - 2, x0 + 2:x1 - 2].abs().mean())
+    assert err[0.1] < 0.7 * err[1.0], err
