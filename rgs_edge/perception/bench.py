@@ -228,17 +228,21 @@ def bench_tum_person(shared_dir: Path, cfg: PerceptionConfig, out_png: Path | No
 
 
 def bench_perception(seq_dir: Path | None, cfg: PerceptionConfig | None = None,
-                     rcfg: RestorationConfig | None = None, cadences: tuple[int, ...] = (1, 5, 10),
+                     rcfg: RestorationConfig | None = None, cadences: tuple[int, ...] | None = None,
                      max_frames: int = 60, shared_dir: Path | None = None,
                      out_dir: Path | None = None) -> dict:
     """The whole perception bench -> nested dict (JSON-ready). seq_dir: a TUM-layout sequence
     with masks_gt/ (a generated one: rgs_edge.sources.synth.generate) or None to skip the
-    sequence parts; shared_dir: ../shared for the real TUM person frame (None = skip)."""
+    sequence parts; shared_dir: ../shared for the real TUM person frame (None = skip).
+    cadences: detection periods to score; None = 1, 5, 10 and the profile's every_n."""
     cfg = cfg or PerceptionConfig(detector="selfie")
+    if cadences is None:
+        cadences = tuple(sorted({1, 5, 10, cfg.every_n}))
     if cfg.detector in ("none", "external"):
         cfg = dataclasses.replace(cfg, detector="selfie")
     rcfg = rcfg or RestorationConfig(enabled=True)
-    res: dict = {"detector": cfg.detector, "models": bench_models(cfg)}
+    res: dict = {"detector": cfg.detector, "every_n": cfg.every_n, "combine": cfg.combine,
+                 "models": bench_models(cfg)}
     if seq_dir is not None:
         frames, poses, gts = _read_frames(Path(seq_dir), max_frames)
         res["sequence"] = {"dir": str(seq_dir), "frames": len(frames),
@@ -267,13 +271,16 @@ def format_table(res: dict) -> str:
                          f"{r['p50']:8.2f} {r['p95']:8.2f}")
     if "cadence" in res:
         s = res["sequence"]
-        lines += ["", f"masks vs masks_gt ({s['frames']} frames of {s['dir']}; GT poses fed as tracker)",
+        lines += ["", f"masks vs masks_gt ({s['frames']} frames of {s['dir']}; GT poses fed as tracker;"
+                      f" combine={res.get('combine', '-')}, * = the profile's cadence)",
                   f"{'cadence':10s} {'IoU':>6s} {'recall':>7s} {'IoU prop':>9s} {'rec prop':>9s} "
-                  f"{'detect ms':>10s} {'propagate ms':>13s}"]
+                  f"{'detect ms':>10s} {'propagate ms':>13s} {'motion ms':>10s}"]
         for k, r in res["cadence"].items():
             dm, pm = r["detect_ms"].get("mean"), r["propagate_ms"].get("mean")
-            lines.append(f"{k:10s} {f(r['iou']):>6s} {f(r['recall']):>7s} {f(r['iou_propagated']):>9s} "
-                         f"{f(r['recall_propagated']):>9s} {f(dm):>10s} {f(pm):>13s}")
+            mm = r.get("motion_ms", {}).get("mean")
+            star = "*" if k == f"every_{res.get('every_n')}" else ""
+            lines.append(f"{k + star:10s} {f(r['iou']):>6s} {f(r['recall']):>7s} {f(r['iou_propagated']):>9s} "
+                         f"{f(r['recall_propagated']):>9s} {f(dm):>10s} {f(pm):>13s} {f(mm):>10s}")
     if "restoration" in res:
         r = res["restoration"]
         lines += ["", f"restoration ({r['method']}): {f(r['per_keyframe_ms'].get('mean'))} ms/keyframe "
