@@ -217,8 +217,9 @@ def bench_mapper_tracked(sequence: str, out_dir: Path, cfg, *, max_frames: int |
                          masks_dir: Path | None = None) -> MapperBenchResult:
     """Run the whole pipeline on `sequence` (cfg: a RunConfig with mapper.enabled) into out_dir,
     then eval_render it at the run's own (tracker) trajectory; held-out = frame_id % 5 == 0 and
-    not trained on (cfg.mapper.holdout_every=5 also keeps such keyframes out of training). masks_dir: ground-truth masks for the static-pixel metrics only (the pipeline
-    uses its own detector). Returns the same figures as bench_mapper; RSS figures are of the
+    not trained on (cfg.mapper.holdout_every=5 also keeps such keyframes out of training).
+    masks_dir: ground-truth masks for the static-pixel metrics only (the pipeline uses its own
+    detector). Returns the same figures as bench_mapper; RSS figures are of the
     whole process (tracker, perception and mapper threads together)."""
     from rgs_edge.errors import ConfigError
     from rgs_edge.runtime.pipeline import build_parts, run_parts
