@@ -34,10 +34,13 @@ restoration:
 mapper:
   enabled: false            # --set mapper.enabled=true restoration.enabled=true maps at 1/4 res
   budget:
-    # Iteration-based here: each keyframe gets exactly its 60 iterations before the next one is
+    # Iteration-based here: each keyframe gets exactly its 40 iterations before the next one is
     # taken (offline, the tracker waits for the capped keyframe queue), so a run's map does not
-    # depend on how loaded the shared CPU is; time_s only caps a keyframe (~2 s unloaded at
-    # 160x120; 10-40 s were seen at load 6-7). A time budget of 2 s gave 6-60 iterations.
-    iterations: 60
-    min_iterations: 60
+    # depend on how loaded the shared CPU is; time_s only caps a keyframe. A 2 s time budget gave
+    # 6-60 iterations per keyframe with the load, and 19-24 dB held-out with tracker poses.
+    iterations: 40
+    min_iterations: 40
     time_s: 30.0
+    # An iteration costs ~0.1 s at 5k Gaussians and ~0.5-1.6 s at 60k on this CPU at 160x120:
+    # the cap keeps a keyframe's 40 iterations well inside time_s.
+    max_gaussians: 30000

@@ -29,6 +29,7 @@ def side_by_side(gt, tracked) -> str:
         ("keyframes trained", str(gt.keyframes), str(tracked.keyframes)),
         ("held-out keyframes skipped", str(gt.keyframes_held_out), str(tracked.keyframes_held_out)),
         ("iterations/keyframe p50", f"{gt.kf_iterations_p50:.0f}", f"{tracked.kf_iterations_p50:.0f}"),
+        ("keyframes cut by time cap", str(gt.kf_time_capped), str(tracked.kf_time_capped)),
         ("mapping s/keyframe p50", f"{gt.kf_time_p50_s:.2f}", f"{tracked.kf_time_p50_s:.2f}"),
         ("mapping s/keyframe p95", f"{gt.kf_time_p95_s:.2f}", f"{tracked.kf_time_p95_s:.2f}"),
         ("Gaussians", str(gt.n_gaussians), str(tracked.n_gaussians)),

@@ -64,6 +64,7 @@ class MapperBenchResult:
     poses: str = "ground truth"
     kf_seeded_keypoints: int = 0
     keyframes_held_out: int = 0
+    kf_time_capped: int = 0  # keyframes whose time cap ended refinement before budget.iterations
 
     @property
     def text(self) -> str:
@@ -76,14 +77,14 @@ class MapperBenchResult:
             f" {self.kf_seeded_keypoints} Gaussians seeded at tracked keypoints",
             f"  mapping time per keyframe: p50 {self.kf_time_p50_s:.2f} s  p95 {self.kf_time_p95_s:.2f} s  "
             f"max {self.kf_time_max_s:.2f} s  (budget {self.budget_time_s:.2f} s, "
-            f"{self.budget_iterations} it; median {self.kf_iterations_p50:.0f} it)",
+            f"{self.budget_iterations} it; median {self.kf_iterations_p50:.0f} it, "
+            f"{self.kf_time_capped} keyframes cut short by the time cap)",
             f"  Gaussians: {self.n_gaussians} at the end, max {self.n_gaussians_max} (cap {self.max_gaussians})",
             f"  RSS: start {self.rss_start_mb:.0f} MiB, end {self.rss_end_mb:.0f} MiB, peak {self.peak_rss_mb:.0f} MiB;"
             f" mapper estimate {self.mapper_memory_mb:.0f} MiB",
-            "  RSS after 25/50/75/100 % of the keyframes: "
-            + " / ".join(f"{x:.0f}" for x in self.rss_quartiles_mb) + " MiB",
-            format_eval(e),
-        ])
+        ] + (["  RSS after 25/50/75/100 % of the keyframes: "
+               + " / ".join(f"{x:.0f}" for x in self.rss_quartiles_mb) + " MiB"] if self.rss_quartiles_mb else [])
+          + [format_eval(e)])
 
 
 def _gt_lookup(source):
@@ -203,7 +204,8 @@ def _result(mapper: GaussianMapper, cfg, out: Path, *, sequence: str, removal: b
         rss_end_mb=rss_end, mapper_memory_mb=mapper.memory_estimate_mb(), wall_s=wall,
         rss_quartiles_mb=[rss_kf[max(0, int(round(q * len(rss_kf))) - 1)] for q in (0.25, 0.5, 0.75, 1.0)]
         if rss_kf else [], eval=ev, poses=poses, kf_seeded_keypoints=mapper.seeded_keypoints,
-        keyframes_held_out=mapper.skipped_holdout)
+        keyframes_held_out=mapper.skipped_holdout,
+        kf_time_capped=sum(1 for n in mapper.kf_iterations if n < cfg.mapper.budget.iterations))
     d = dataclasses.asdict(result)
     d["gaussians_per_keyframe"] = counts
     d["kf_time_s"] = mapper.kf_time_s

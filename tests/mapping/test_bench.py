@@ -40,7 +40,7 @@ def test_tracked_run_maps_tracker_keyframes_and_evaluates_frames_never_trained_o
     assert res.kf_seeded_keypoints > 0 and res.n_gaussians > 0
     assert res.resolution == "80x60" and res.peak_rss_mb > 0
     saved = json.loads((tmp_path / "bench_mapper.json").read_text())
-    assert saved["kf_iterations"] == [4] * res.keyframes
+    assert saved["kf_iterations"] == [4] * res.keyframes and res.kf_time_capped == 0
 
 
 def test_strict_variant_never_trains_on_a_held_out_frame(small_static, tmp_path):
