@@ -92,6 +92,7 @@ class MaskScheduler:
         self._kf_requested = False  # shared, under _lock
         self._noted = -1  # shared, under _lock: newest frame_id the tracker reported (any state)
         self._closed = False  # shared, under _lock
+        self._tracker_gone = False  # shared, under _lock: no more poses will be noted
         # Perception thread only:
         self._last: _Detected | None = None  # newest detection (with detect_memory: the union)
         self._last_raw: _Detected | None = None  # detect_memory: newest raw detection
@@ -123,6 +124,13 @@ class MaskScheduler:
         if self.detector is not None:
             self.detector.warmup()
 
+    def tracker_stopped(self) -> None:
+        """Called from the tracker's thread when it ends (finished, stopped or failed): no more
+        poses will come, so no mask may wait for one."""
+        with self._noted_cond:
+            self._tracker_gone = True
+            self._noted_cond.notify_all()
+
     def close(self) -> None:
         with self._noted_cond:
             self._closed = True
@@ -140,7 +148,7 @@ class MaskScheduler:
                 # <= frame_id - lag, waiting (bounded) for the tracker to report them. The
                 # perception stage may wait for the tracker, never the tracker for the detector.
                 need = frame.frame_id - lag
-                if not self._noted_cond.wait_for(lambda: self._noted >= need or self._closed,
+                if not self._noted_cond.wait_for(lambda: self._noted >= need or self._closed or self._tracker_gone,
                                                   timeout=self.cfg.pose_wait_s):
                     self.counts["pose_wait_timeouts"] += 1
                 poses = {f: T for f, T in self._poses.items() if f <= need}

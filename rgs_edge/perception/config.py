@@ -103,7 +103,12 @@ class PerceptionConfig:
     # real-time mode (dropped frames are never reported). lag 2 keeps the perception stage two
     # frames ahead of the tracker.
     pose_lag_frames: int = 2
-    pose_wait_s: float = 10.0
+    # The wait must outlast the longest the tracker can be held up offline, which is by the
+    # mapper's keyframe queue (a CPU keyframe may take its whole mapper.budget time cap): at
+    # 10 s a slow mapper made 62 of 300 masks use older poses (bench ablation, full rows). A
+    # tracker that stops ends every wait at once (MaskScheduler.tracker_stopped), so a long
+    # bound never delays a stop; a timeout is counted (pose_wait_timeouts).
+    pose_wait_s: float = 120.0
     # Run the detector on its own worker thread: the perception stage never blocks on it and
     # uses the newest finished detection, propagated (live runs). False = detect inline
     # (offline runs: reproducible, every due frame gets its detection).

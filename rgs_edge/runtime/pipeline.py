@@ -59,6 +59,7 @@ class PipelineParts:
     mapper: object | None = None  # Mapper
     # Called in the tracker thread after every track() (the mask scheduler's note_tracked).
     on_tracked: Callable[[TrackResult], None] | None = None
+    on_tracker_stopped: Callable[[], None] | None = None  # tracker thread, when it ends
     # restoration.tracker_input=restored: RestoredTrackerInput (prepare in the perception
     # thread, publish from the restoration thread, note_tracked via on_tracked). None = masked.
     tracker_input: object | None = None
@@ -136,6 +137,9 @@ def build_parts(cfg, source_spec: str, masks_dir: Path | None = None,
         note = getattr(parts.detector, "note_tracked", None)
         if callable(note):
             notes.append(lambda r: note(r.frame_id, r.pose, r.want_keyframe))
+        stopped = getattr(parts.detector, "tracker_stopped", None)
+        if callable(stopped):
+            parts.on_tracker_stopped = stopped
     if getattr(cfg.restoration, "enabled", False):
         parts.restorer = _optional_factory("rgs_edge.perception.factory", "build_restorer", cfg)
     if parts.masks is not None or parts.detector is not None:
@@ -261,7 +265,7 @@ class _Run:
                                                   stall_s=self.rt.mapper_stall_s)
         # tracker -> writer (the writer's ring blocks in every mode)
         self.tracker = TrackerWork(parts.make_tracker, self.kf_sink.offer if self.kf_sink else None,
-                                   on_tracked=parts.on_tracked)
+                                   on_tracked=parts.on_tracked, on_stopped=parts.on_tracker_stopped)
         writer_ring = self.control.add_ring(Ring("tracker>writer", max(self.rt.ring_capacity, 8), "block"))
         self.tracker_thread = StageThread(self.tracker, ring, writer_ring, self.control, self.profiler,
                                           max_age_ms=max_age, also_close=(kf_ring,) if kf_ring is not None else ())

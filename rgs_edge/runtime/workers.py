@@ -91,8 +91,12 @@ class TrackerWork:
 
     def __init__(self, make_tracker: Callable[[Intrinsics], object],
                  on_keyframe: Callable[[Keyframe, int], None] | None = None,
-                 on_tracked: Callable[[TrackResult], None] | None = None):
+                 on_tracked: Callable[[TrackResult], None] | None = None,
+                 on_stopped: Callable[[], None] | None = None):
         self.make_tracker = make_tracker
+        # Called here (tracker thread) when the stage ends for any reason: whoever waits for
+        # poses (the mask scheduler, offline) must stop waiting.
+        self.on_stopped = on_stopped
         self.on_keyframe = on_keyframe  # hands keyframes to restoration/mapping (back-pressure)
         # Called here (tracker thread) after every track(): the mask scheduler's and the
         # restored tracker input's pose hand-over (each locks its own shared state).
@@ -133,6 +137,8 @@ class TrackerWork:
         return pkt
 
     def teardown(self) -> None:
+        if self.on_stopped is not None:
+            self.on_stopped()
         if self.tracker is None:
             return
         try:

@@ -246,3 +246,24 @@ def test_motion_from_a_wrong_pose_is_rejected_not_masked():
         assert (m.dynamic & truth[i]).sum() > 0.85 * truth[i].sum(), i  # the person still masked
         # never more of the wall than the guard allows (+ the propagation's own error)
         assert (m.dynamic & ~truth[i]).mean() < cfg.motion_max_fraction + 0.05, i
+
+
+def test_a_stopped_tracker_ends_the_wait_for_poses():
+    """Offline, a mask waits for the tracker's pose of frame i - lag; when the tracker stage ends
+    (finished or failed) no pose will come, and the wait must end then, not at pose_wait_s."""
+    import threading
+
+    frames, truth, _ = _sequence(6)
+    sched = MaskScheduler(PerceptionConfig(every_n=5, pose_lag_frames=2, pose_wait_s=600.0),
+                          OracleDetector(truth))
+    got = []
+    t = threading.Thread(target=lambda: got.append(sched.mask_for(frames[5])), daemon=True)
+    t.start()
+    t.join(0.3)
+    assert t.is_alive() and not got  # waiting for frame 3's pose
+    sched.tracker_stopped()
+    t.join(30)
+    assert not t.is_alive() and got[0].frame_id == 5
+    assert sched.counts["pose_wait_timeouts"] == 0
+    assert sched.mask_for(frames[4]).frame_id == 4  # and later frames do not wait either
+    sched.close()

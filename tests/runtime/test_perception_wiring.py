@@ -107,3 +107,37 @@ def test_restored_tracker_input_fills_frames_from_restored_keyframes(seq, tmp_pa
             changed += int(mask_seen.sum() < dyn.sum())
     src.close()
     assert changed == ti["filled"]
+
+
+class FailingTracker(Recording):
+    """Slow (so the perception stage runs ahead and waits for poses), then fails on frame 6."""
+
+    def track(self, frame, mask):
+        import time
+
+        time.sleep(0.2)
+        if frame.frame_id == 6:
+            raise RuntimeError("tracker broke on frame 6")
+        return super().track(frame, mask)
+
+
+def test_a_failing_tracker_releases_the_perception_wait(seq, tmp_path):
+    """The perception stage waits offline for the tracker's poses (pose_lag_frames); when the
+    tracker fails, its stage tells the scheduler, so the run stops with the tracker's error
+    instead of each remaining mask waiting out pose_wait_s."""
+    from rgs_edge.errors import StageError
+
+    cfg = load_config("cpu", BASE + ["perception.pose_wait_s=60"])
+    parts = build_parts(cfg, f"tum:{seq}", None, tmp_path)
+    assert parts.on_tracker_stopped is not None
+    make = parts.make_tracker
+    parts.make_tracker = lambda intr: FailingTracker(make(intr))
+    with pytest.raises(StageError) as ei:
+        run_parts(cfg, parts, tmp_path, progress=False)
+    assert ei.value.stage == "tracker"
+    import threading
+
+    # the perception thread did not stay behind, blocked in a wait for poses
+    assert not [t.name for t in threading.enumerate() if "perception" in t.name and t.is_alive()]
+    counts = json.loads((tmp_path / "run.json").read_text())["counts"]
+    assert counts.get("perception_counts", {}).get("pose_wait_timeouts", 0) == 0
