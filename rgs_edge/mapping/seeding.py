@@ -26,6 +26,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from rgs_edge.core.checks import check_array
+from rgs_edge.core.geometry import backproject, transform_points
 from rgs_edge.errors import ShapeError
 from rgs_edge.mapping.config import SeedConfig
 from rgs_edge.mapping.gaussians import Gaussians, n_sh_coeffs, rgb_to_sh_dc
@@ -64,8 +65,7 @@ def keypoints_to_mapping(keypoints_px: np.ndarray, depth_full_m: np.ndarray,
     check_array("depth_full_m", depth_full_m, (None, None))
     H, W = depth_full_m.shape
     kp = np.asarray(keypoints_px, dtype=np.float64)
-    iu = np.floor(kp[:, 0] + 0.5).astype(np.int64)
-    iv = np.floor(kp[:, 1] + 0.5).astype(np.int64)
+    iu, iv = nearest_pixel(kp)
     inside = (iu >= 0) & (iu < W) & (iv >= 0) & (iv < H)
     z = np.zeros(len(kp))
     z[inside] = depth_full_m[iv[inside], iu[inside]]
@@ -94,8 +94,7 @@ def select_seed_pixels(allowed: np.ndarray, depth_m: np.ndarray, kp_uv: np.ndarr
     if kp_uv is not None and cfg.use_keypoints and len(kp_uv):
         check_array("kp_uv", kp_uv, (None, 2))
         check_array("kp_z", kp_z, (kp_uv.shape[0],))
-        iu = np.floor(kp_uv[:, 0] + 0.5).astype(np.int64)
-        iv = np.floor(kp_uv[:, 1] + 0.5).astype(np.int64)
+        iu, iv = nearest_pixel(kp_uv)
         inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
         ok = inside.copy()
         ok[inside] = allowed[iv[inside], iu[inside]]
@@ -123,14 +122,9 @@ def select_seed_pixels(allowed: np.ndarray, depth_m: np.ndarray, kp_uv: np.ndarr
     return SeedPixels(uv, z, from_kp)
 
 
-def back_project(uv: np.ndarray, z_m: np.ndarray, T_wc: np.ndarray, fx: float, fy: float,
-                 cx: float, cy: float) -> np.ndarray:
-    """uv (N,2) px, z_m (N,) metres, T_wc (4,4) -> (N,3) world points, float64."""
-    check_array("uv", uv, (None, 2))
-    check_array("z_m", z_m, (uv.shape[0],))
-    check_array("T_wc", T_wc, (4, 4))
-    p_c = np.stack([(uv[:, 0] - cx) / fx * z_m, (uv[:, 1] - cy) / fy * z_m, z_m], -1)
-    return p_c @ T_wc[:3, :3].T + T_wc[:3, 3]
+def nearest_pixel(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """uv (N,2) float px -> (iu (N,), iv (N,)) int64: the pixel whose centre is nearest."""
+    return np.floor(uv[:, 0] + 0.5).astype(np.int64), np.floor(uv[:, 1] + 0.5).astype(np.int64)
 
 
 def neighbour_scales(points_w: np.ndarray, z_m: np.ndarray, focal_px: float, cfg: SeedConfig) -> np.ndarray:
@@ -172,12 +166,12 @@ def seed_gaussians(rgb: torch.Tensor, depth_m: torch.Tensor, allowed: torch.Tens
                          f"must be ({h}, {w}, 3) and ({h}, {w}) like depth_m")
     dev, dt = depth_m.device, depth_m.dtype
     px = select_seed_pixels(allowed.cpu().numpy(), depth_m.cpu().numpy(), kp_uv, kp_z, cfg, max_new, gen)
-    T = np.asarray(T_wc, dtype=np.float64)
-    pts = back_project(px.uv, px.z_m, T, fx, fy, cx, cy)
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    pts = transform_points(np.asarray(T_wc, dtype=np.float64), backproject(px.uv[:, 0], px.uv[:, 1], px.z_m, K))
     scales = neighbour_scales(pts, px.z_m, 0.5 * (fx + fy), cfg)
     n = len(px)
-    iu = np.clip(np.floor(px.uv[:, 0] + 0.5).astype(np.int64), 0, w - 1)
-    iv = np.clip(np.floor(px.uv[:, 1] + 0.5).astype(np.int64), 0, h - 1)
+    iu, iv = nearest_pixel(px.uv)
+    iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
     colour = rgb[torch.from_numpy(iv).to(dev), torch.from_numpy(iu).to(dev)]
     quats = torch.zeros(n, 4, device=dev, dtype=dt)
     quats[:, 0] = 1.0
