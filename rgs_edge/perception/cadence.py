@@ -145,11 +145,12 @@ class MaskScheduler:
             lag = self.cfg.pose_lag_frames
             if lag > 0:
                 # Reproducible offline runs: this frame's mask uses exactly the poses of frames
-                # <= frame_id - lag, waiting (bounded) for the tracker to report them. The
-                # perception stage may wait for the tracker, never the tracker for the detector.
+                # <= frame_id - lag, waiting for the tracker to report them (bounded, and ended
+                # at once when the tracker stops). The perception stage may wait for the
+                # tracker, never the tracker for the detector.
                 need = frame.frame_id - lag
-                if not self._noted_cond.wait_for(lambda: self._noted >= need or self._closed or self._tracker_gone,
-                                                  timeout=self.cfg.pose_wait_s):
+                done = lambda: self._noted >= need or self._closed or self._tracker_gone
+                if not self._noted_cond.wait_for(done, timeout=self.cfg.pose_wait_s):
                     self.counts["pose_wait_timeouts"] += 1
                 poses = {f: T for f, T in self._poses.items() if f <= need}
             else:

@@ -33,8 +33,9 @@ class SessionConfig:
 
 @dataclass(frozen=True, slots=True)
 class PerceptionConfig:
-    # "none" = no dynamic removal (unless combine="motion": the motion check alone); "external" = --masks DIR only; "selfie" = MediaPipe person
-    # segmenter (CPU default, committed in models/); "yolov8seg" = YOLOv8-seg (any COCO class).
+    # "none" = no dynamic removal (unless combine="motion": the motion check alone);
+    # "external" = --masks DIR only; "selfie" = MediaPipe person segmenter (CPU default,
+    # committed in models/); "yolov8seg" = YOLOv8-seg (any COCO class).
     detector: Literal["none", "external", "selfie", "yolov8seg"] = "none"
     # Dilation of the dynamic mask (px) before keypoints are dropped. Generous on purpose (as in
     # the paper): a dynamic keypoint costs the tracker more than a static one lost. 10 px puts
