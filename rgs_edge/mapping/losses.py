@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -18,6 +20,24 @@ def ssim_map(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 
     """SSIM per pixel of two (H,W,C) images in [0,1] -> (H,W), mean over channels.
 
     Gaussian 11x11 window (sigma 1.5), zero padding, C1 = 0.01^2, C2 = 0.03^2 (3DGS's loss).
+    CPU float32 images with a constant second image (a render against its target) take the
+    numba kernels of ssim_cpu.py (same sums, written-out backward); anything else ssim_map_torch."""
+    if (a.device.type == "cpu" and b.device.type == "cpu" and a.dtype == torch.float32
+            and b.dtype == torch.float32 and not b.requires_grad and a.dim() == 3):
+        from rgs_edge.mapping.ssim_cpu import ssim_map_cpu
+
+        return ssim_map_cpu(a, b, _window_np(window, sigma))
+    return ssim_map_torch(a, b, window, sigma)
+
+
+@functools.lru_cache(maxsize=4)
+def _window_np(window: int, sigma: float) -> np.ndarray:
+    return _gauss_1d(window, sigma, "cpu", torch.float32).numpy()
+
+
+def ssim_map_torch(a: torch.Tensor, b: torch.Tensor, window: int = 11, sigma: float = 1.5) -> torch.Tensor:
+    """ssim_map in torch ops (any device and dtype; autograd in both images).
+
     The window is separable: one vertical and one horizontal pass over the five local moments
     stacked as channels (the same sums as the 2D window, a fraction of the work)."""
     C = a.shape[-1]

@@ -1,7 +1,8 @@
-"""CPU backend: EWA projection in torch (autograd), tile compositing in numba kernels.
+"""CPU backend: EWA projection and tile compositing in numba kernels.
 
-The projection (N Gaussians, a few dozen flops each) stays in torch so its gradients come from
-autograd exactly as in the reference; the per-pixel work (binning, compositing, its backward)
+The projection (raster_cpu_project: N Gaussians, a few hundred flops each, its backward written
+out) replaces the reference's autograd graph of small tensor ops; a camera pose that needs
+gradients goes through the reference's project_ewa instead. The per-pixel work (binning, compositing, its backward)
 runs in raster_cpu_kernels behind one torch.autograd.Function, so the optimiser, the losses and
 density control see the same RenderOut as with the torch backend. The first call compiles the
 kernels (or loads them from numba's cache, NUMBA_CACHE_DIR): the mapper's warmup() does it.
@@ -17,6 +18,7 @@ import numpy as np
 import torch
 
 from rgs_edge.mapping.gaussians import Gaussians, view_colors
+from rgs_edge.mapping.raster_cpu_project import project_ewa_cpu
 from rgs_edge.mapping.raster_torch import project_ewa
 from rgs_edge.mapping.camera import Camera, RasterSettings, RenderOut
 
@@ -64,7 +66,10 @@ def _run(fn, shares: list[np.ndarray], threads: int, *args) -> None:
 
 def rasterize_cpu(g: Gaussians, cam: Camera, settings: RasterSettings = RasterSettings()) -> RenderOut:
     """Render `g` from `cam` on the CPU: same outputs and gradients as rasterize_torch."""
-    means2d, z, conics, radii = project_ewa(g, cam, settings)
+    if cam.T_cw.requires_grad or g.means.dtype != torch.float32 or g.means.device.type != "cpu":
+        means2d, z, conics, radii = project_ewa(g, cam, settings)
+    else:
+        means2d, z, conics, radii = project_ewa_cpu(g.means, g.log_scales, g.quats_wxyz, cam, settings)
     colors = view_colors(g, cam.T_cw)
     feats = torch.cat([colors, z[:, None], torch.ones_like(z)[:, None]], -1)  # rgb, z, 1
     img = _Composite.apply(means2d, conics, torch.sigmoid(g.logit_opacities), feats, radii, z.detach(),

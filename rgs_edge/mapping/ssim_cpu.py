@@ -1,0 +1,159 @@
+"""SSIM map of losses.ssim_map on the CPU: numba forward and hand-written backward.
+
+The same sums as the torch version (a separable Gaussian window, vertical pass then horizontal
+pass, zero padding, over the five local moments of every channel), with the moments of all
+channels interleaved per pixel so each pass is one contiguous multiply-add loop over a row that
+LLVM vectorises. Backward: SSIM depends on the image only through the blurred moments
+mu_x = G x, E[x^2] = G x^2, E[xy] = G xy, so dL/dx = G dL/dmu_x + 2 x G dL/dE[x^2] + y G dL/dE[xy]
+(the zero-padded symmetric window is its own adjoint): three blurred maps per channel instead
+of autograd's graph through two grouped convolutions and the elementwise formula.
+Gradients flow to the first image only (the render); the target is a constant.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import torch
+
+from rgs_edge.errors import ShapeError
+
+_JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
+# The blur may fuse multiply-adds (its sums differ from torch's conv by float rounding only).
+_JIT_BLUR = dict(nogil=True, cache=True, fastmath=True, error_model="numpy")
+C1 = np.float32(0.01**2)
+C2 = np.float32(0.03**2)
+
+
+@numba.njit(**_JIT_BLUR)
+def _blur(src, g, k):
+    """src (H, W*k) f32: k interleaved channels per pixel -> (H, W*k), each channel filtered
+    with g (size odd) along rows, then along columns, zero padding ('same' size)."""
+    h, wk = src.shape
+    r = g.shape[0] // 2
+    tmp = np.zeros_like(src)
+    for i in range(h):
+        trow = tmp[i]
+        for t in range(g.shape[0]):
+            ii = i + t - r
+            if ii < 0 or ii >= h:
+                continue
+            w = g[t]
+            srow = src[ii]
+            for q in range(wk):
+                trow[q] += w * srow[q]
+    dst = np.zeros_like(src)
+    for i in range(h):
+        drow = dst[i]
+        trow = tmp[i]
+        for t in range(g.shape[0]):
+            s = (t - r) * k
+            w = g[t]
+            q0 = max(0, -s)
+            q1 = min(wk, wk - s)
+            # 1D views of the two rows: the loop then vectorises (no aliasing checks on 2D indexing)
+            a = drow[q0:q1]
+            b = trow[q0 + s:q1 + s]
+            for q in range(q1 - q0):
+                a[q] += w * b[q]
+    return dst
+
+
+@numba.njit(**_JIT)
+def ssim_forward(x, y, g):
+    """x, y (H,W,C) f32, g window (size,) f32 -> (ssim (H,W) mean over channels,
+    moments (H, W*5C): per pixel mu_x, mu_y, E[x^2], E[y^2], E[xy] of every channel)."""
+    h, w, c = x.shape
+    k = 5 * c
+    st = np.empty((h, w * k), np.float32)
+    for i in range(h):
+        for j in range(w):
+            o = j * k
+            for ch in range(c):
+                a = x[i, j, ch]
+                b = y[i, j, ch]
+                st[i, o + ch] = a
+                st[i, o + c + ch] = b
+                st[i, o + 2 * c + ch] = a * a
+                st[i, o + 3 * c + ch] = b * b
+                st[i, o + 4 * c + ch] = a * b
+    m = _blur(st, g, k)
+    out = np.empty((h, w), np.float32)
+    for i in range(h):
+        for j in range(w):
+            o = j * k
+            acc = np.float32(0.0)
+            for ch in range(c):
+                mx = m[i, o + ch]
+                my = m[i, o + c + ch]
+                sxx = m[i, o + 2 * c + ch] - mx * mx
+                syy = m[i, o + 3 * c + ch] - my * my
+                sxy = m[i, o + 4 * c + ch] - mx * my
+                acc += ((2 * mx * my + C1) * (2 * sxy + C2)) / ((mx * mx + my * my + C1) * (sxx + syy + C2))
+            out[i, j] = acc / c
+    return out, m
+
+
+@numba.njit(**_JIT)
+def ssim_backward(x, y, m, g, d_out):
+    """d_out (H,W) = dL/dssim -> dL/dx (H,W,C) f32 (x, y, moments m as in ssim_forward)."""
+    h, w, c = x.shape
+    k5 = 5 * c
+    k3 = 3 * c
+    gm = np.empty((h, w * k3), np.float32)
+    inv_c = np.float32(1.0 / c)
+    for i in range(h):
+        for j in range(w):
+            o = j * k5
+            p = j * k3
+            gs = d_out[i, j] * inv_c
+            for ch in range(c):
+                mx = m[i, o + ch]
+                my = m[i, o + c + ch]
+                sxx = m[i, o + 2 * c + ch] - mx * mx
+                syy = m[i, o + 3 * c + ch] - my * my
+                sxy = m[i, o + 4 * c + ch] - mx * my
+                a1 = 2 * mx * my + C1
+                a2 = 2 * sxy + C2
+                b1 = mx * mx + my * my + C1
+                b2 = sxx + syy + C2
+                d = b1 * b2
+                s = a1 * a2 / d
+                # s(mu_x, E[x^2], E[xy]) with sxx, sxy depending on mu_x too
+                gm[i, p + ch] = gs * (2 * my * (a2 - a1) / d + 2 * mx * s * (1 / b2 - 1 / b1))
+                gm[i, p + c + ch] = -gs * s / b2
+                gm[i, p + 2 * c + ch] = gs * 2 * a1 / d
+    b = _blur(gm, g, k3)
+    dx = np.empty((h, w, c), np.float32)
+    for i in range(h):
+        for j in range(w):
+            p = j * k3
+            for ch in range(c):
+                dx[i, j, ch] = b[i, p + ch] + 2 * x[i, j, ch] * b[i, p + c + ch] + y[i, j, ch] * b[i, p + 2 * c + ch]
+    return dx
+
+
+class _SSIM(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, a, b, g):
+        x = np.ascontiguousarray(a.detach().numpy(), dtype=np.float32)
+        y = np.ascontiguousarray(b.detach().numpy(), dtype=np.float32)
+        s, m = ssim_forward(x, y, g)
+        ctx.state = (x, y, m, g)
+        return torch.from_numpy(s)
+
+    @staticmethod
+    def backward(ctx, d_out):
+        x, y, m, g = ctx.state
+        dx = ssim_backward(x, y, m, g, np.ascontiguousarray(d_out.numpy(), dtype=np.float32))
+        return torch.from_numpy(dx), None, None
+
+
+def ssim_map_cpu(a: torch.Tensor, b: torch.Tensor, window: np.ndarray) -> torch.Tensor:
+    """SSIM per pixel of CPU float32 images a, b (H,W,C) -> (H,W); differentiable in `a` only.
+    window (size,) float32: the normalised 1D Gaussian."""
+    if a.dim() != 3 or tuple(a.shape) != tuple(b.shape):
+        raise ShapeError(f"ssim_map_cpu: images must both be (H,W,C), got {tuple(a.shape)} and {tuple(b.shape)}")
+    if b.requires_grad:
+        raise ShapeError("ssim_map_cpu: the second image is the target and takes no gradient")
+    return _SSIM.apply(a, b, np.ascontiguousarray(window, dtype=np.float32))
