@@ -82,6 +82,15 @@ def evaluate_aligned(gt_path: Path, est_path: Path, t_max_diff_s: float = DEFAUL
                      str(est_path), t_max_diff_s, rpe_delta_s)
 
 
+def frame_errors_cm(gt_path: Path, est_path: Path,
+                    t_max_diff_s: float = DEFAULT_T_MAX_DIFF_S) -> tuple[np.ndarray, np.ndarray]:
+    """Per associated pose of the estimate: (timestamps s (N,), translation error cm (N,)) after
+    the SE(3) alignment of evaluate_trajectory (their RMSE is its ATE RMSE, their max its max)."""
+    _, ref, est_aligned = evaluate_aligned(gt_path, est_path, t_max_diff_s)
+    err = np.linalg.norm(ref.positions_xyz - est_aligned.positions_xyz, axis=1) * 100.0
+    return np.asarray(est_aligned.timestamps, np.float64), err
+
+
 def evaluate_poses(t_gt_s: np.ndarray, T_wc_gt: np.ndarray, t_est_s: np.ndarray, T_wc_est: np.ndarray,
                    t_max_diff_s: float = DEFAULT_T_MAX_DIFF_S, rpe_delta_s: float = 1.0) -> AteResult:
     """The same figures as evaluate_trajectory for trajectories in memory.

@@ -138,3 +138,20 @@ def test_poses_in_memory_give_the_files_figures_and_use_the_eval_window(tmp_path
         evaluate_poses(ts, np.stack(Ts), t_est, np.stack(noisy), t_max_diff_s=0.01)
     with pytest.raises(ShapeError, match=r"\(N,4,4\)"):
         evaluate_poses(ts, np.stack(Ts)[:, :3], t_est, np.stack(noisy))
+
+
+def test_frame_errors_are_the_aligned_per_pose_errors_of_the_ate(tmp_path):
+    from rgs_edge.eval.trajectory_metrics import frame_errors_cm
+
+    ts, Ts, rng = _traj()
+    G = make_T(so3_exp([0.1, 0.2, -0.3]), [0.5, -1.0, 0.2])
+    est = [G @ T for T in Ts]
+    est[40] = est[40] @ make_T(np.eye(3), [0.06, 0.0, 0.0])  # one frame 6 cm off
+    _write_tum(tmp_path / "gt.txt", ts, Ts)
+    _write_tum(tmp_path / "est.txt", ts, est)
+    t_s, err = frame_errors_cm(tmp_path / "gt.txt", tmp_path / "est.txt")
+    r = evaluate_trajectory(tmp_path / "gt.txt", tmp_path / "est.txt")
+    assert t_s.shape == err.shape == (len(ts),)
+    assert np.sqrt(np.mean(err ** 2)) == pytest.approx(r.rmse_cm, rel=1e-9)
+    assert err.max() == pytest.approx(r.max_cm, rel=1e-9)
+    assert int(np.argmax(err)) == 40 and t_s[40] == pytest.approx(ts[40], abs=1e-6)

@@ -19,6 +19,9 @@ class RunScore:
     tracker_p50_ms: float | None  # a timing: printed, never compared
     masks: MaskScore | None  # the masks the tracker used against masks_gt/ (None without it)
     summary: str
+    ate_max_cm: float = float("nan")  # the worst single frame after the same alignment
+    pose_guard_rejections: int | None = None  # run.json tracker_counts
+    perception_cpu_ms: float | None = None  # perception thread CPU per frame, mean (a timing)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -35,15 +38,20 @@ def run_and_score(cfg, seq: Path, out: Path, masks: Path | None) -> RunScore:
                            overwrite=True)  # a benchmark's own scratch
     r = evaluate_trajectory(seq / "groundtruth.txt", out / "trajectory.txt")
     counts: dict = {}
+    guard = None
     if (out / "run.json").is_file():
-        counts = json.loads((out / "run.json").read_text()).get("counts", {})
-    p50 = None
+        run = json.loads((out / "run.json").read_text())
+        counts = run.get("counts", {})
+        guard = (counts.get("tracker_counts") or run.get("tracker_counts") or {}).get("pose_guard_rejections")
+    p50 = perc_cpu = None
     if (out / "report.json").is_file():
         stages = json.loads((out / "report.json").read_text()).get("latency_ms", {}).get("stages", {})
         p50 = stages.get("tracker", {}).get("run", {}).get("p50")
+        perc_cpu = (stages.get("perception", {}).get("cpu") or {}).get("mean")
     return RunScore(ate_rmse_cm=r.rmse_cm, n_matched=r.n_matched, frames_tracked=counts.get("frames_tracked"),
                     frames_lost=counts.get("frames_lost"), keyframes=counts.get("keyframes"), tracker_p50_ms=p50,
-                    masks=score_mask_dir(out / "masks", seq / "masks_gt"), summary=summary.describe())
+                    masks=score_mask_dir(out / "masks", seq / "masks_gt"), summary=summary.describe(),
+                    ate_max_cm=float(r.max_cm), pose_guard_rejections=guard, perception_cpu_ms=perc_cpu)
 
 
 def dash(v, fmt: str = "") -> str:

@@ -6,6 +6,12 @@ external masks, without masks, and with the profile's own perception when it has
 every trajectory scored by eval.trajectory_metrics; then the tracker alone is timed against
 OpenCV's RGB-D odometry on one thread (tracker_alone). With --source, the same rows on that one
 sequence (the ground-truth-mask row only where it has masks_gt/).
+
+Per row: ATE RMSE and the worst single frame (both after the SE(3) alignment, of the final
+trajectory.txt), dynamic-pixel recall pooled / per frame / worst frame, static pixels masked (%
+of the image), pose-guard rejections and the perception thread's CPU per frame; then every frame
+above FAR_CM with why (eval/bench/tracker_frames.py), a picture of each (frame | the run's mask |
+ground-truth mask) in OUT/tracker/frames_above_<FAR_CM>cm/.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from pathlib import Path
 
 from rgs_edge.config.loader import apply_overrides
 from rgs_edge.eval.bench.common import RunScore, dash, run_and_score
+from rgs_edge.eval.bench.tracker_frames import FarFrame, far_frames
 from rgs_edge.eval.masks import RECALL_HEADER, fmt_recall
 from rgs_edge.eval.sequences import Generated, bench_sequence
 
@@ -23,6 +30,8 @@ BENCH_SEED = 1000
 DEFAULT = Generated("people", frames=600, seed=BENCH_SEED)
 # Tracking alone: no mapper, no restoration (applied before the user's --set, which may turn them on).
 DEFAULT_SETS = ["mapper.enabled=false", "restoration.enabled=false"]
+# Frames whose pose error exceeds this (cm) are listed with why, and pictured.
+FAR_CM = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +39,7 @@ class TrackerRow:
     sequence: str
     masks: str
     score: RunScore
+    far: tuple[FarFrame, ...] = ()  # frames above FAR_CM, explained
 
 
 @dataclass
@@ -39,8 +49,11 @@ class TrackerBench:
     alone: dict = field(default_factory=dict)  # tracker_alone.bench_tracker_alone's figures
 
     def to_dict(self) -> dict:
-        return {"title": self.title, "rows": [{"sequence": r.sequence, "masks": r.masks, **r.score.to_dict()}
-                                              for r in self.rows], "alone": self.alone}
+        return {"title": self.title, "far_cm": FAR_CM,
+                "rows": [{**{k: v for k, v in r.score.to_dict().items() if k != "masks"},
+                          "sequence": r.sequence, "masks": r.masks, "mask_score": r.score.to_dict()["masks"],
+                          "far_frames": [f.to_dict() for f in r.far]} for r in self.rows],
+                "alone": self.alone}
 
 
 def bench_tracker(cfg, out: Path, source: str | None = None, gen: Generated = DEFAULT,
@@ -60,16 +73,27 @@ def bench_tracker(cfg, out: Path, source: str | None = None, gen: Generated = DE
     seqs[dyn_name] = dyn
     base = apply_overrides(cfg, ["perception.detector=none"])
     ext = apply_overrides(cfg, ["perception.detector=external"])
+    own = cfg.perception.detector not in ("none", "external")
+    own_name = f"own perception ({cfg.perception.detector})"
+    pictures = out / f"frames_above_{FAR_CM:g}cm"
+
+    def row(seq_name: str, masks: str, c, seq: Path, run: Path, ext_masks: Path | None) -> TrackerRow:
+        from rgs_edge.eval.trajectory_metrics import frame_errors_cm
+
+        score = run_and_score(c, seq, run, ext_masks)
+        t_s, err_cm = frame_errors_cm(seq / "groundtruth.txt", run / "trajectory.txt")
+        return TrackerRow(seq_name, masks, score, tuple(far_frames(seq, run, t_s, err_cm, FAR_CM, pictures)))
+
     rows = []
     if "static" in seqs:
-        rows.append(TrackerRow("static", "no masks", run_and_score(base, seqs["static"], out / "static", None)))
+        rows.append(row("static", "no masks", base, seqs["static"], out / "static", None))
+        if own:  # what the own masks take from a scene without anything moving, and the guard
+            rows.append(row("static", own_name, cfg, seqs["static"], out / "static_own", None))
     if (dyn / "masks_gt").is_dir():
-        rows.append(TrackerRow(dyn_name, "ground-truth masks",
-                               run_and_score(ext, dyn, out / f"{dyn_name}_gt", dyn / "masks_gt")))
-    rows.append(TrackerRow(dyn_name, "no masks", run_and_score(base, dyn, out / f"{dyn_name}_none", None)))
-    if cfg.perception.detector not in ("none", "external"):
-        rows.append(TrackerRow(dyn_name, f"own perception ({cfg.perception.detector})",
-                               run_and_score(cfg, dyn, out / f"{dyn_name}_own", None)))
+        rows.append(row(dyn_name, "ground-truth masks", ext, dyn, out / f"{dyn_name}_gt", dyn / "masks_gt"))
+    rows.append(row(dyn_name, "no masks", base, dyn, out / f"{dyn_name}_none", None))
+    if own:
+        rows.append(row(dyn_name, own_name, cfg, dyn, out / f"{dyn_name}_own", None))
     what = f"{source}" if source is not None else \
         f"unseen generated sequences ({gen.frames} frames, {gen.width}x{gen.height}, 30 Hz, seed {gen.seed})"
     res = TrackerBench(f"Tracker accuracy on {what}", rows)
@@ -84,13 +108,24 @@ def format_tracker(res: TrackerBench) -> str:
     from rgs_edge.eval.bench.tracker_alone import format_alone
 
     lines = ["", res.title,
-             f"{'sequence':10s} {'masks':32s} {'ATE RMSE cm':>12s} {RECALL_HEADER:>12s} {'matched':>8s} "
-             f"{'lost':>6s} {'KFs':>5s} {'trk p50 ms':>11s}"]
+             f"{'sequence':10s} {'masks':28s} {'ATE RMSE cm':>11s} {'max cm':>7s} {RECALL_HEADER + '/min':>18s} "
+             f"{'static %':>8s} {'guard':>5s} {'perc CPU ms':>11s} {'matched':>7s} {'lost':>5s} {'KFs':>4s} "
+             f"{'trk p50 ms':>10s}"]
     for r in res.rows:
         s = r.score
-        lines.append(f"{r.sequence:10s} {r.masks:32s} {s.ate_rmse_cm:12.3f} {fmt_recall(s.masks):>12s} "
-                     f"{s.n_matched:8d} {dash(s.frames_lost):>6s} {dash(s.keyframes):>5s} "
-                     f"{dash(s.tracker_p50_ms, '.1f'):>11s}")
+        m = s.masks
+        rec = fmt_recall(m) + (f"/{m.recall_min:.3f}" if m is not None and m.frames_scored else "")
+        static = f"{100 * m.static_masked_fraction:.1f}" if m is not None and m.static_masked_fraction == \
+            m.static_masked_fraction else "-"
+        lines.append(f"{r.sequence:10s} {r.masks:28s} {s.ate_rmse_cm:11.3f} {s.ate_max_cm:7.2f} {rec:>18s} "
+                     f"{static:>8s} {dash(s.pose_guard_rejections):>5s} {dash(s.perception_cpu_ms, '.1f'):>11s} "
+                     f"{s.n_matched:7d} {dash(s.frames_lost):>5s} {dash(s.keyframes):>4s} "
+                     f"{dash(s.tracker_p50_ms, '.1f'):>10s}")
+    far = [(r, f) for r in res.rows for f in r.far if r.masks != "no masks"]
+    lines += ["", f"Frames above {FAR_CM:g} cm with masks (why; frame | mask | ground-truth mask): {len(far) or 'none'}"]
+    for r, f in far:
+        lines.append(f"  {r.sequence} / {r.masks}: frame {f.index} ({f.name}) {f.error_cm:.2f} cm: {f.why}"
+                     + (f"; {f.picture}" if f.picture else ""))
     if res.alone:
         lines += ["", "Tracker alone (one core, cv2.setNumThreads(1)) against OpenCV's RGB-D odometry, same run:",
                   format_alone(res.alone)]

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rgs_edge.eval.bench.tracker import bench_tracker, format_tracker
+from rgs_edge.eval.bench.tracker import FAR_CM, bench_tracker, format_tracker
 from rgs_edge.eval.bench.tracker_alone import bench_tracker_alone
 from rgs_edge.tracking.config import TrackerConfig
 from tests.eval.bench.conftest import GEN, check_run, thin_groundtruth
@@ -57,9 +57,17 @@ INLINE_BA = TrackerConfig(local_ba=dataclasses.replace(TrackerConfig().local_ba,
 def test_bench_tracker_rows_match_golden(golden_root, cpu_cfg, tmp_path):
     res = bench_tracker(cpu_cfg, tmp_path, gen=GEN, seq_root=golden_root, alone=False)
     got = {(r.sequence, r.masks): r.score for r in res.rows}
-    assert list(got) == list(ROWS)
+    # The own perception on the static sequence came later (no golden figures): what the masks
+    # take from a scene where nothing moves, and whether the pose guard fires there.
+    static_own = ("static", "own perception (selfie)")
+    assert [k for k in got if k != static_own] == list(ROWS) and static_own in got
+    assert got[static_own].pose_guard_rejections == 0
     for key, golden in ROWS.items():
         check_run(got[key], golden, key)
+    for r in res.rows:  # the worst frame is the maximum of the per-frame errors listed above FAR_CM
+        assert r.score.ate_max_cm >= r.score.ate_rmse_cm
+        assert all(f.error_cm > FAR_CM for f in r.far)
+        assert (r.score.ate_max_cm > FAR_CM) == bool(r.far), (r.sequence, r.masks)
     assert got[("people", "own perception (selfie)")].masks.precision_pooled == pytest.approx(OWN_PRECISION_POOLED)
     # `rgs-edge eval` on the files of a row prints the row's ATE (one implementation, one window).
     from rgs_edge.eval.trajectory_metrics import evaluate_trajectory
@@ -69,6 +77,11 @@ def test_bench_tracker_rows_match_golden(golden_root, cpu_cfg, tmp_path):
     assert ev.rmse_cm == got[("static", "no masks")].ate_rmse_cm
     text = format_tracker(res)
     assert "1.343" in text and "1.000/1.000" in text and (tmp_path / "accuracy.json").is_file()
+    import json
+
+    saved = json.loads((tmp_path / "accuracy.json").read_text())["rows"]
+    assert [(r["sequence"], r["masks"]) for r in saved] == list(got)  # the label, not the mask score
+    assert saved[-1]["mask_score"]["recall_pooled"] == got[("people", "own perception (selfie)")].masks.recall_pooled
 
 
 def test_tracker_alone_matches_golden_and_scores_with_the_eval_window(golden_root, tmp_path):
