@@ -64,7 +64,7 @@ RANGES: dict[str, dict[str, str]] = {
         "resolution_scale": "(0,1]", "sh_degree": "[0,3]", "ssim_lambda": _UNIT, "restored_weight": _UNIT,
         "depth_weight": ">=0", "window_size": ">=1", "window_prob": _UNIT, "tile_size": ">=1",
         "checkpoint_every_kf": ">=0", "holdout_every": ">=0", "seed": ">=0", "torch_threads": ">=1",
-        "cpu_tile_size": ">=1", "threads": ">=0", "min_transmittance": "[0,1)"},
+        "cpu_tile_size": "[1,16]", "threads": ">=0", "min_transmittance": "[0,1)"},
     "LearningRates": {"means": ">=0", "log_scales": ">=0", "quats": ">=0", "logit_opacities": ">=0", "sh_dc": ">=0",
                       "sh_rest": ">=0"},
     "BudgetConfig": {"time_s": ">0", "iterations": ">=1", "min_iterations": ">=0", "max_gaussians": ">=1",

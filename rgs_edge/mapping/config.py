@@ -128,8 +128,8 @@ class MapperConfig:
     window_prob: float = 0.7
     # Tile side (px) of the torch rasterizer ...
     tile_size: int = 4
-    # ... and of the cpu backend (its cost per tile is small, and each Gaussian is visited only
-    # inside its own box, so larger tiles mean fewer list entries).
+    # ... and of the cpu backend, at most 16 (its cost per tile is small, and each Gaussian is
+    # visited only inside its own box, so larger tiles mean fewer list entries).
     cpu_tile_size: int = 16
     # Kernel threads of the cpu backend (0 = one per CPU the process may use).
     threads: int = 1
@@ -163,8 +163,8 @@ class MapperConfig:
             raise ConfigError(f"{path}.ssim_lambda: must be in [0, 1], got {self.ssim_lambda}")
         if not 0.0 <= self.restored_weight <= 1.0:
             raise ConfigError(f"{path}.restored_weight: must be in [0, 1], got {self.restored_weight}")
-        if self.tile_size < 1 or self.cpu_tile_size < 1:
-            raise ConfigError(f"{path}.tile_size, cpu_tile_size: must be >= 1, got {self.tile_size}, "
+        if self.tile_size < 1 or not 1 <= self.cpu_tile_size <= 16:
+            raise ConfigError(f"{path}.tile_size, cpu_tile_size: must be >= 1 and 1..16, got {self.tile_size}, "
                               f"{self.cpu_tile_size}")
         if self.threads < 0:
             raise ConfigError(f"{path}.threads: must be >= 0, got {self.threads}")

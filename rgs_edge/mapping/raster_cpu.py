@@ -17,10 +17,14 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import torch
 
+from rgs_edge.errors import ConfigError
 from rgs_edge.mapping.gaussians import Gaussians, view_colors
 from rgs_edge.mapping.raster_cpu_project import project_ewa_cpu
 from rgs_edge.mapping.raster_torch import project_ewa
 from rgs_edge.mapping.camera import Camera, RasterSettings, RenderOut
+
+
+MAX_TILE = 16  # raster_cpu_kernels.MAX_TILE (not imported here: that would compile numba on import)
 
 
 def _kernels():
@@ -66,6 +70,9 @@ def _run(fn, shares: list[np.ndarray], threads: int, *args) -> None:
 
 def rasterize_cpu(g: Gaussians, cam: Camera, settings: RasterSettings = RasterSettings()) -> RenderOut:
     """Render `g` from `cam` on the CPU: same outputs and gradients as rasterize_torch."""
+    if not 1 <= settings.tile_size <= MAX_TILE:
+        raise ConfigError(f"mapper.cpu_tile_size: the cpu backend's tiles are 1..{MAX_TILE} px, "
+                          f"got {settings.tile_size}")
     if cam.T_cw.requires_grad or g.means.dtype != torch.float32 or g.means.device.type != "cpu":
         means2d, z, conics, radii = project_ewa(g, cam, settings)
     else:

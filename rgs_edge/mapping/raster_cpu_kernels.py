@@ -1,18 +1,28 @@
 """numba kernels of the CPU rasterizer: tile binning, forward compositing, backward.
 
 Data layout (float32, C-contiguous): params (N,6) = u, v (px), conic A, B, C, opacity; feats
-(N,F) = what is composited (rgb, camera z, 1); ext (N,3) = half-width and half-height (px)
-of the box outside which opacity * G < ALPHA_MIN, and the exponent below which it is. Tiles are ts x ts px, row-major over the
-image. A tile's list holds the Gaussians whose 3-sigma square touches it (the torch
-reference's rule, so both composite the same sets), sorted front to back.
+(N,5) = what is composited (rgb, camera z, 1); ext (N,3) = half-width and half-height (px)
+of the box outside which opacity * G < ALPHA_MIN, and the exponent below which it is. Tiles are
+ts x ts px (ts <= MAX_TILE), row-major over the image. A tile's list holds the Gaussians whose
+3-sigma square touches it (the torch reference's rule, so both composite the same sets), sorted
+front to back.
 
-Forward (per tile; callers split the tiles over threads, the kernels release the GIL): for each Gaussian of the list, only the pixels of its
-ellipse's box inside the tile are visited; a pixel stops once its transmittance would fall
-below t_min (3DGS's rule: the Gaussian that would cross it is not composited), the tile stops
-when all its pixels have. Backward walks the same lists in reverse from each pixel's last
-composited Gaussian, recovering T by division (as 3DGS's CUDA kernel does), and writes each
-(tile, Gaussian) pair's gradient into its own row, so tiles never share memory; the rows are
-summed per Gaussian once at the end.
+Both passes vectorise across pixels (SIMD lanes), which is what makes them fast: a tile's pixels
+live in one float32 state array, field after field (PMAX lanes each), and inside a field in
+columns of LANES pixels (column-major within a column block: lane i = xb*ts*LANES + ly*LANES +
+lx%LANES). A Gaussian visits, per column block its box touches, the contiguous run of lanes of
+its box's rows: one loop with no branches and no early exit (masks are selects and 0/1 factors),
+the exponential a polynomial (exp_nonpos), the offsets of the fields compile-time constants, so
+LLVM's loop vectoriser proves the fields apart without run-time checks. Indices are unsigned so
+numba emits no negative-index wraparound (which defeats the vectoriser).
+
+Forward (per tile; callers split the tiles over threads, the kernels release the GIL): front to
+back, a pixel stops once its transmittance would fall below t_min (3DGS's rule: the Gaussian that
+would cross it is not composited, nor any later one); the tile stops when all its pixels have
+(checked every few Gaussians). Backward walks the same list in reverse from the last entry any
+pixel composited, recovering T by division (as 3DGS's CUDA kernel does); each (tile, Gaussian)
+pair's gradient goes into its own row, so tiles never share memory, and the rows are summed per
+Gaussian once at the end.
 """
 
 from __future__ import annotations
@@ -21,12 +31,77 @@ import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 ALPHA_MIN = np.float32(1.0 / 255.0)
 ALPHA_MAX = np.float32(0.99)
 N_GRAD = 6  # per-pair gradient row: du, dv, dA, dB, dC, dopacity (then dfeat per channel)
+N_FEATS = 5  # composited channels: r, g, b, camera z, 1
+LANES = 8  # pixels per column block: one AVX2 register of float32 (two NEON registers)
+MAX_TILE = 16
+PMAX = MAX_TILE * MAX_TILE  # lanes per field of the tile state
 
-_JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
+# contract: FMA; nsz/arcp: no signed zeros, reciprocals. The backward's per-Gaussian sums also
+# need reassoc to vectorise (8 partial sums, added at the end). Never nnan/ninf: the masks rely
+# on 0 * x staying 0 and on ordered comparisons.
+_FM = {"contract", "nsz", "arcp"}
+_FM_SUM = {"contract", "nsz", "arcp", "reassoc"}
+_JIT = dict(nogil=True, cache=True, fastmath=_FM, error_model="numpy", boundscheck=False)
+_JIT_SUM = dict(_JIT, fastmath=_FM_SUM)
+
+
+def _field(k: int) -> np.uint64:
+    return np.uint64(k * PMAX)
+
+
+# forward tile state: pixel x, y (px), transmittance, stop position, accumulated feats
+_F_PX, _F_PY, _F_T, _F_STOP = _field(0), _field(1), _field(2), _field(3)
+_F_ACC0, _F_ACC1, _F_ACC2, _F_ACC3, _F_ACC4 = (_field(4 + c) for c in range(N_FEATS))
+_N_FWD_FIELDS = 4 + N_FEATS
+# backward tile state: pixel x, y, transmittance, S (sum of later w_j g.f_j), n_last, dL/dout
+_B_PX, _B_PY, _B_T, _B_S, _B_NL = (_field(k) for k in range(5))
+_B_D0, _B_D1, _B_D2, _B_D3, _B_D4 = (_field(5 + c) for c in range(N_FEATS))
+_N_BWD_FIELDS = 5 + N_FEATS
+_NEVER = np.float32(1e9)  # stop position of a pixel still compositing
+_ZERO = np.float32(0.0)
+_HALF = np.float32(0.5)
+_ONE = np.float32(1.0)
+
+
+@intrinsic
+def _f32_from_bits(typingctx, bits):
+    """int32 -> the float32 with those bits (a register move; vectorises)."""
+    sig = types.float32(types.int32)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.FloatType())
+
+    return sig, codegen
+
+
+# Cephes' expf: exp(x) = 2^n exp(r), n = round(x / ln 2), r = x - n ln 2 (in two parts, so r is
+# exact), exp(r) a degree-7 polynomial on |r| <= ln(2)/2: ~1 ulp. Written out (not math.exp, which
+# is a libm call per lane) so the compositing loops vectorise.
+_LOG2E = np.float32(1.4426950408889634)
+_LN2_HI = np.float32(0.693359375)
+_LN2_LO = np.float32(-2.12194440e-4)
+_EXP_C = tuple(np.float32(c) for c in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3, 4.1665795894e-2,
+                                       1.6666665459e-1, 5.0000001201e-1))
+_C0, _C1, _C2, _C3, _C4, _C5 = _EXP_C
+_EXP_XMIN = np.float32(-87.0)  # 2^n stays a normal float32 above this
+
+
+@numba.njit(inline="always")
+def exp_nonpos(x):
+    """exp(min(x, 0)) for float32 x, relative error ~1e-7; inputs below -87 give exp(-87)."""
+    x = max(min(x, _ZERO), _EXP_XMIN)
+    n = np.floor(x * _LOG2E + _HALF)
+    r = x - n * _LN2_HI - n * _LN2_LO
+    p = ((((_C0 * r + _C1) * r + _C2) * r + _C3) * r + _C4) * r + _C5
+    y = p * r * r + r + _ONE
+    return y * _f32_from_bits((np.int32(n) + np.int32(127)) << np.int32(23))
 
 
 @numba.njit(**_JIT)
@@ -74,8 +149,7 @@ def bin_tiles(means2d, radii, z, tiles_x, tiles_y, ts):
 @numba.njit(**_JIT)
 def alpha_extents(params):
     """params (N,6) -> (N,3): half extents (px) of the box where opacity * G can reach
-    ALPHA_MIN (0.5 d^T Sigma^-1 d <= log(opacity / ALPHA_MIN)), and that bound on the exponent:
-    a pixel whose exponent is below log(ALPHA_MIN / opacity) is skipped before exp()."""
+    ALPHA_MIN (0.5 d^T Sigma^-1 d <= log(opacity / ALPHA_MIN)), and that bound on the exponent."""
     n = params.shape[0]
     ext = np.zeros((n, 3), np.float32)
     for i in range(n):
@@ -98,6 +172,7 @@ def alpha_extents(params):
 
 @numba.njit(inline="always")
 def _box(u, v, ex, ey, ox, oy, w_t, h_t):
+    """A Gaussian's alpha box in tile-local pixels, [bx0, bx1) x [by0, by1), clipped to the tile."""
     bx0 = max(int(math.ceil(u - ex)) - ox, 0)
     bx1 = min(int(math.floor(u + ex)) - ox + 1, w_t)
     by0 = max(int(math.ceil(v - ey)) - oy, 0)
@@ -105,181 +180,262 @@ def _box(u, v, ex, ey, ox, oy, w_t, h_t):
     return bx0, bx1, by0, by1
 
 
+@numba.njit(inline="always")
+def _lane(lx, ly, ts):
+    """Lane of tile pixel (lx, ly) within a field."""
+    return np.uint64((lx // LANES) * ts * LANES + ly * LANES + lx % LANES)
+
+
+@numba.njit(inline="always")
+def _n_lanes(ts):
+    return ((ts + LANES - 1) // LANES) * LANES * ts
+
+
+@numba.njit(inline="always")
+def _init_coords(st, f_px, f_py, ox, oy, ts):
+    col = ts * LANES
+    for xb in range((ts + LANES - 1) // LANES):
+        for ly in range(ts):
+            for j in range(LANES):
+                i = np.uint64(xb * col + ly * LANES + j)
+                st[f_px + i] = np.float32(ox + xb * LANES + j)
+                st[f_py + i] = np.float32(oy + ly)
+
+
+@numba.njit(inline="always", **_JIT)
+def _forward_run(st, start, stop, u, v, hA, nB, hC, op, t_min, pos, f0, f1, f2, f3, f4):
+    """Composite one Gaussian into the lanes [start, stop) of the forward state."""
+    for i in range(np.uint64(start), np.uint64(stop)):
+        dx = st[_F_PX + i] - u
+        dy = st[_F_PY + i] - v
+        a = min(op * exp_nonpos((hA * dx + nB * dy) * dx + hC * dy * dy), ALPHA_MAX)
+        stop_i = st[_F_STOP + i]
+        t = st[_F_T + i]
+        a = a if a >= ALPHA_MIN else _ZERO
+        a = a if stop_i > pos else _ZERO  # the pixel stopped at an earlier entry
+        t_next = t * (_ONE - a)
+        keep = np.float32(t_next >= t_min)  # 0: this entry stops the pixel (not composited)
+        # Blends by 0/1 factors, not selects: LLVM turns a select of a loaded value into a
+        # masked store, which is slow on x86.
+        st[_F_STOP + i] = keep * stop_i + (_ONE - keep) * pos
+        st[_F_T + i] = keep * t_next + (_ONE - keep) * t
+        w = keep * a * t
+        st[_F_ACC0 + i] += w * f0
+        st[_F_ACC1 + i] += w * f1
+        st[_F_ACC2 + i] += w * f2
+        st[_F_ACC3 + i] += w * f3
+        st[_F_ACC4 + i] += w * f4
+
+
 @numba.njit(**_JIT)
-def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts, t_min, out, T_final, n_last):
-    F = feats.shape[1]
+def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts, t_min, out, T_final, n_last, st):
     tiles_x = (width + ts - 1) // ts
     ox = (tile % tiles_x) * ts
     oy = (tile // tiles_x) * ts
     w_t = min(ts, width - ox)
     h_t = min(ts, height - oy)
-    P = ts * ts  # pixel i = ly * ts + lx
-    T = np.ones(P, np.float32)
-    acc = np.zeros((F, P), np.float32)
-    last = np.zeros(P, np.int32)
-    done = np.zeros(P, np.bool_)
-    n_live = h_t * w_t
+    col = ts * LANES
+    n_lanes = np.uint64(_n_lanes(ts))
+    _init_coords(st, _F_PX, _F_PY, ox, oy, ts)
+    for i in range(n_lanes):
+        st[_F_T + i] = _ONE
+        st[_F_STOP + i] = _NEVER
+        st[_F_ACC0 + i] = _ZERO
+        st[_F_ACC1 + i] = _ZERO
+        st[_F_ACC2 + i] = _ZERO
+        st[_F_ACC3 + i] = _ZERO
+        st[_F_ACC4 + i] = _ZERO
+    for ly in range(ts):  # lanes outside the image never composite
+        for lx in range(((ts + LANES - 1) // LANES) * LANES):
+            if lx >= w_t or ly >= h_t:
+                st[_F_STOP + _lane(lx, ly, ts)] = _ZERO
     s0 = tile_start[tile]
+    n = tile_start[tile + 1] - s0
     half = np.float32(-0.5)
-    one = np.float32(1.0)
-    for k in range(s0, tile_start[tile + 1]):
-        if n_live == 0:
-            break
+    for k in range(s0, s0 + n):
+        pos = k - s0
+        if pos % 8 == 7:  # every pixel stopped: the rest of the list changes nothing
+            n_live = 0
+            for i in range(n_lanes):
+                n_live += 1 if st[_F_STOP + i] == _NEVER else 0
+            if n_live == 0:
+                break
         g = glist[k]
         u = params[g, 0]
         v = params[g, 1]
-        A = params[g, 2]
-        B = params[g, 3]
-        C = params[g, 4]
-        op = params[g, 5]
-        thr = ext[g, 2]
-        fg = feats[g]
         bx0, bx1, by0, by1 = _box(u, v, ext[g, 0], ext[g, 1], ox, oy, w_t, h_t)
-        for ly in range(by0, by1):
-            dy = np.float32(oy + ly) - v
-            cy = half * C * dy * dy
-            by_ = -B * dy
-            base = ly * ts
-            for lx in range(bx0, bx1):
-                i = base + lx
-                if done[i]:
-                    continue
-                dx = np.float32(ox + lx) - u
-                power = (half * A * dx + by_) * dx + cy
-                if power < thr:
-                    continue
-                a = op * np.float32(math.exp(min(power, np.float32(0.0))))
-                a = min(a, ALPHA_MAX)
-                t = T[i]
-                t_next = t * (one - a)
-                if t_next < t_min:
-                    done[i] = True
-                    n_live -= 1
-                    continue
-                wgt = a * t
-                for c in range(F):
-                    acc[c, i] += wgt * fg[c]
-                T[i] = t_next
-                last[i] = k - s0 + 1
+        if bx1 <= bx0 or by1 <= by0:
+            continue
+        hA = half * params[g, 2]
+        nB = -params[g, 3]
+        hC = half * params[g, 4]
+        op = params[g, 5]
+        posf = np.float32(pos)
+        for xb in range(bx0 // LANES, (bx1 - 1) // LANES + 1):
+            _forward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, hA, nB, hC, op, t_min, posf,
+                         feats[g, 0], feats[g, 1], feats[g, 2], feats[g, 3], feats[g, 4])
+    nf = np.float32(n)
     for ly in range(h_t):
         for lx in range(w_t):
-            i = ly * ts + lx
-            T_final[oy + ly, ox + lx] = T[i]
-            n_last[oy + ly, ox + lx] = last[i]
-            for c in range(F):
-                out[oy + ly, ox + lx, c] = acc[c, i]
+            i = _lane(lx, ly, ts)
+            T_final[oy + ly, ox + lx] = st[_F_T + i]
+            n_last[oy + ly, ox + lx] = np.int32(min(st[_F_STOP + i], nf))
+            out[oy + ly, ox + lx, 0] = st[_F_ACC0 + i]
+            out[oy + ly, ox + lx, 1] = st[_F_ACC1 + i]
+            out[oy + ly, ox + lx, 2] = st[_F_ACC2 + i]
+            out[oy + ly, ox + lx, 3] = st[_F_ACC3 + i]
+            out[oy + ly, ox + lx, 4] = st[_F_ACC4 + i]
 
 
 @numba.njit(**_JIT)
 def forward_tiles(params, feats, ext, tile_start, glist, tiles, width, height, ts, t_min, out, T_final, n_last):
-    """Composite the tiles listed in `tiles` into out (H,W,F) (alpha_k T_k feats_k summed),
-    T_final (H,W) and n_last (H,W) int32 = 1 + the list position of each pixel's last
-    composited Gaussian (0 = none). Tiles write disjoint pixels: threads may split `tiles`."""
+    """Composite the tiles listed in `tiles` into out (H,W,5) (alpha_k T_k feats_k summed),
+    T_final (H,W) and n_last (H,W) int32 = how many entries of its tile's list each pixel
+    considered (the list position of the entry that stopped it, else the list length). Tiles
+    write disjoint pixels: threads may split `tiles`."""
+    st = np.empty(_N_FWD_FIELDS * PMAX, np.float32)
     t_min32 = np.float32(t_min)
     for i in range(tiles.shape[0]):
         _forward_tile(params, feats, ext, tile_start, glist, tiles[i], width, height, ts, t_min32, out, T_final,
-                      n_last)
+                      n_last, st)
 
 
-@numba.njit(**_JIT)
-def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last, dout, width, height, ts, rows):
-    F = feats.shape[1]
+@numba.njit(inline="always", **_JIT_SUM)
+def _backward_run(st, start, stop, u, v, hA, nB, hC, op, pos, f0, f1, f2, f3, f4):
+    """One Gaussian over the lanes [start, stop) of the backward state, back to front: updates
+    T and S there and returns its sums: dpow, dpow*dx, dpow*dy, dpow*dx*dx, dpow*dx*dy,
+    dpow*dy*dy (dpow = dL/dexponent) and w*dL/dout per channel."""
+    s1 = _ZERO
+    sx = _ZERO
+    sy = _ZERO
+    sxx = _ZERO
+    sxy = _ZERO
+    syy = _ZERO
+    d0 = _ZERO
+    d1 = _ZERO
+    d2 = _ZERO
+    d3 = _ZERO
+    d4 = _ZERO
+    for i in range(np.uint64(start), np.uint64(stop)):
+        dx = st[_B_PX + i] - u
+        dy = st[_B_PY + i] - v
+        a_raw = op * exp_nonpos((hA * dx + nB * dy) * dx + hC * dy * dy)
+        a = min(a_raw, ALPHA_MAX)
+        a = a if a >= ALPHA_MIN else _ZERO
+        a = a if st[_B_NL + i] > pos else _ZERO  # after the entry that stopped the pixel
+        inv = _ONE / (_ONE - a)
+        t = st[_B_T + i] * inv  # T before this entry
+        st[_B_T + i] = t
+        w = a * t
+        g0 = st[_B_D0 + i]
+        g1 = st[_B_D1 + i]
+        g2 = st[_B_D2 + i]
+        g3 = st[_B_D3 + i]
+        g4 = st[_B_D4 + i]
+        d0 += w * g0
+        d1 += w * g1
+        d2 += w * g2
+        d3 += w * g3
+        d4 += w * g4
+        gf = g0 * f0 + g1 * f1 + g2 * f2 + g3 * f3 + g4 * f4  # dL/dw of this entry
+        s = st[_B_S + i]
+        d_alpha = t * gf - s * inv
+        st[_B_S + i] = s + w * gf
+        dpow = d_alpha * a if a_raw < ALPHA_MAX else _ZERO  # clamped alphas pass no gradient
+        s1 += dpow
+        sx += dpow * dx
+        sy += dpow * dy
+        sxx += dpow * dx * dx
+        sxy += dpow * dx * dy
+        syy += dpow * dy * dy
+    return s1, sx, sy, sxx, sxy, syy, d0, d1, d2, d3, d4
+
+
+@numba.njit(**_JIT_SUM)
+def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last, dout, width, height, ts, rows, st):
     tiles_x = (width + ts - 1) // ts
     ox = (tile % tiles_x) * ts
     oy = (tile // tiles_x) * ts
     w_t = min(ts, width - ox)
     h_t = min(ts, height - oy)
-    s0 = tile_start[tile]
-    P = ts * ts
-    T = np.zeros(P, np.float32)
-    S = np.zeros(P, np.float32)  # sum over later composited j of w_j (g . f_j)
-    nl = np.zeros(P, np.int32)
-    dl = np.zeros((F, P), np.float32)
+    col = ts * LANES
+    n_lanes = np.uint64(_n_lanes(ts))
+    _init_coords(st, _B_PX, _B_PY, ox, oy, ts)
+    for i in range(n_lanes):  # lanes outside the image: n_last 0, nothing composited
+        st[_B_T + i] = _ONE
+        st[_B_S + i] = _ZERO
+        st[_B_NL + i] = _ZERO
+        st[_B_D0 + i] = _ZERO
+        st[_B_D1 + i] = _ZERO
+        st[_B_D2 + i] = _ZERO
+        st[_B_D3 + i] = _ZERO
+        st[_B_D4 + i] = _ZERO
     k_max = 0
     for ly in range(h_t):
         for lx in range(w_t):
-            i = ly * ts + lx
-            T[i] = T_final[oy + ly, ox + lx]
-            nl[i] = n_last[oy + ly, ox + lx]
-            k_max = max(k_max, nl[i])
-            for c in range(F):
-                dl[c, i] = dout[oy + ly, ox + lx, c]
+            i = _lane(lx, ly, ts)
+            st[_B_T + i] = T_final[oy + ly, ox + lx]
+            nl = n_last[oy + ly, ox + lx]
+            k_max = max(k_max, nl)
+            st[_B_NL + i] = np.float32(nl)
+            st[_B_D0 + i] = dout[oy + ly, ox + lx, 0]
+            st[_B_D1 + i] = dout[oy + ly, ox + lx, 1]
+            st[_B_D2 + i] = dout[oy + ly, ox + lx, 2]
+            st[_B_D3 + i] = dout[oy + ly, ox + lx, 3]
+            st[_B_D4 + i] = dout[oy + ly, ox + lx, 4]
+    s0 = tile_start[tile]
     half = np.float32(-0.5)
-    one = np.float32(1.0)
-    dfeat = np.zeros(F, np.float32)
     for k in range(s0 + k_max - 1, s0 - 1, -1):
         g = glist[k]
-        pos = k - s0
         u = params[g, 0]
         v = params[g, 1]
+        bx0, bx1, by0, by1 = _box(u, v, ext[g, 0], ext[g, 1], ox, oy, w_t, h_t)
+        if bx1 <= bx0 or by1 <= by0:
+            continue
         A = params[g, 2]
         B = params[g, 3]
         C = params[g, 4]
         op = params[g, 5]
-        thr = ext[g, 2]
-        fg = feats[g]
-        bx0, bx1, by0, by1 = _box(u, v, ext[g, 0], ext[g, 1], ox, oy, w_t, h_t)
-        du = np.float32(0.0)
-        dv = np.float32(0.0)
-        dA = np.float32(0.0)
-        dB = np.float32(0.0)
-        dC = np.float32(0.0)
-        dop = np.float32(0.0)
-        for c in range(F):
-            dfeat[c] = 0.0
-        for ly in range(by0, by1):
-            dy = np.float32(oy + ly) - v
-            cy = half * C * dy * dy
-            by_ = -B * dy
-            base = ly * ts
-            for lx in range(bx0, bx1):
-                i = base + lx
-                if pos >= nl[i]:
-                    continue
-                dx = np.float32(ox + lx) - u
-                power = (half * A * dx + by_) * dx + cy
-                if power < thr:
-                    continue
-                a = op * np.float32(math.exp(min(power, np.float32(0.0))))
-                live = a < ALPHA_MAX
-                a = min(a, ALPHA_MAX)
-                one_m = one - a
-                t = T[i] / one_m
-                T[i] = t
-                wgt = a * t
-                gf = np.float32(0.0)
-                for c in range(F):
-                    d = dl[c, i]
-                    gf += d * fg[c]
-                    dfeat[c] += wgt * d
-                d_alpha = t * gf - S[i] / one_m
-                S[i] += wgt * gf
-                if live:
-                    dpow = d_alpha * a
-                    du += dpow * (A * dx + B * dy)
-                    dv += dpow * (C * dy + B * dx)
-                    dA += dpow * dx * dx
-                    dB += dpow * dx * dy
-                    dC += dpow * dy * dy
-                    dop += d_alpha * (a / op)
-        rows[k, 0] = du
-        rows[k, 1] = dv
-        rows[k, 2] = half * dA
-        rows[k, 3] = -dB
-        rows[k, 4] = half * dC
-        rows[k, 5] = dop
-        for c in range(F):
-            rows[k, N_GRAD + c] = dfeat[c]
+        posf = np.float32(k - s0)
+        s1 = sx = sy = sxx = sxy = syy = d0 = d1 = d2 = d3 = d4 = _ZERO
+        for xb in range(bx0 // LANES, (bx1 - 1) // LANES + 1):
+            r = _backward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, half * A, -B, half * C, op,
+                              posf, feats[g, 0], feats[g, 1], feats[g, 2], feats[g, 3], feats[g, 4])
+            s1 += r[0]
+            sx += r[1]
+            sy += r[2]
+            sxx += r[3]
+            sxy += r[4]
+            syy += r[5]
+            d0 += r[6]
+            d1 += r[7]
+            d2 += r[8]
+            d3 += r[9]
+            d4 += r[10]
+        # exponent = -(A dx^2 + 2B dx dy + C dy^2) / 2 with dx = x - u, dy = y - v
+        rows[k, 0] = A * sx + B * sy
+        rows[k, 1] = B * sx + C * sy
+        rows[k, 2] = half * sxx
+        rows[k, 3] = -sxy
+        rows[k, 4] = half * syy
+        rows[k, 5] = s1 / op
+        rows[k, N_GRAD + 0] = d0
+        rows[k, N_GRAD + 1] = d1
+        rows[k, N_GRAD + 2] = d2
+        rows[k, N_GRAD + 3] = d3
+        rows[k, N_GRAD + 4] = d4
 
 
-@numba.njit(**_JIT)
+@numba.njit(**_JIT_SUM)
 def backward_tiles(params, feats, ext, tile_start, glist, tiles, T_final, n_last, dout, width, height, ts, rows):
-    """dout (H,W,F) = dL/dout -> rows (M, N_GRAD + F) of the pairs of the listed tiles: du, dv,
+    """dout (H,W,5) = dL/dout -> rows (M, N_GRAD + 5) of the pairs of the listed tiles: du, dv,
     dA, dB, dC, dopacity, dfeats; row m belongs to Gaussian glist[m] (rows of different tiles
-    are disjoint: threads may split `tiles`)."""
+    are disjoint: threads may split `tiles`). Rows of entries no pixel composited are left as
+    they are (the caller zeroes them)."""
+    st = np.empty(_N_BWD_FIELDS * PMAX, np.float32)
     for i in range(tiles.shape[0]):
         _backward_tile(params, feats, ext, tile_start, glist, tiles[i], T_final, n_last, dout, width, height, ts,
-                       rows)
+                       rows, st)
 
 
 @numba.njit(**_JIT)
