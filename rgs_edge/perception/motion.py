@@ -16,22 +16,22 @@ import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.perception.motion_flow import flow_moving, flow_residual_px
-from rgs_edge.perception.warp import backproject, transform_project
+from rgs_edge.perception.warp import project_depth
 
 
 def depth_residual(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.ndarray,
-                   K: np.ndarray) -> np.ndarray:
+                   K: np.ndarray, proj=None) -> np.ndarray:
     """(H,W) float32 residual z_ref_near - z_pred (m): positive = the current point is in front
     of everything the reference saw there (it moved in). NaN where undecidable (no depth, out of
-    view). z_ref_near = nearest valid reference depth in the 3x3 neighbourhood (edge tolerant)."""
+    view). z_ref_near = nearest valid reference depth in the 3x3 neighbourhood (edge tolerant).
+    proj: warp.project_depth(depth_cur_m, T_ref_cur, K) when the caller has it already."""
     check_array("depth_cur_m", depth_cur_m, (None, None), np.float32)
     check_image_pair("motion depth cur/ref", depth_cur_m, depth_ref_m)
     h, w = depth_cur_m.shape
     res = np.full((h, w), np.nan, np.float32)
-    ys, xs = np.nonzero(depth_cur_m > 0)
+    ys, xs, u, v, z = proj if proj is not None else project_depth(depth_cur_m, T_ref_cur, K)
     if ys.size == 0:
         return res
-    u, v, z = transform_project(backproject(depth_cur_m, K, ys, xs), T_ref_cur, K)
     ui, vi = np.rint(u), np.rint(v)
     ok = np.isfinite(ui) & (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
     # Nearest valid reference surface around each pixel: invalid (0) never wins the min.
@@ -77,18 +77,24 @@ def surface_segments(depth_m: np.ndarray, K: np.ndarray, rel_jump: float = 0.03,
     u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     P = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], -1).astype(np.float32)
     P = cv2.GaussianBlur(P, (5, 5), 0)  # normals from raw sensor depth are too noisy
-    dx = np.zeros_like(P)
-    dy = np.zeros_like(P)
-    dx[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dy[1:-1] = P[2:] - P[:-2]
-    n = np.cross(dx, dy)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-9
+    # Per component planes: numpy's reductions over a last axis of 3 cost more than the maths.
+    X, Y, Z = (np.ascontiguousarray(P[..., i]) for i in range(3))
+    dx = [np.zeros((h, w), np.float32) for _ in range(3)]
+    dy = [np.zeros((h, w), np.float32) for _ in range(3)]
+    for c, A in enumerate((X, Y, Z)):
+        dx[c][:, 1:-1] = A[:, 2:] - A[:, :-2]
+        dy[c][1:-1] = A[2:] - A[:-2]
+    nx = dx[1] * dy[2] - dx[2] * dy[1]
+    ny = dx[2] * dy[0] - dx[0] * dy[2]
+    nz = dx[0] * dy[1] - dx[1] * dy[0]
+    inv = 1.0 / (np.sqrt(nx * nx + ny * ny + nz * nz) + 1e-9)
+    nx, ny, nz = nx * inv, ny * inv, nz * inv
     edge = d <= 0
     zr = np.maximum(d, 0.1)
     edge[:, 1:] |= np.abs(d[:, 1:] - d[:, :-1]) > rel_jump * zr[:, 1:]
     edge[1:] |= np.abs(d[1:] - d[:-1]) > rel_jump * zr[1:]
-    edge[:, 1:] |= (n[:, 1:] * n[:, :-1]).sum(-1) < normal_cos
-    edge[1:] |= (n[1:] * n[:-1]).sum(-1) < normal_cos
+    edge[:, 1:] |= nx[:, 1:] * nx[:, :-1] + ny[:, 1:] * ny[:, :-1] + nz[:, 1:] * nz[:, :-1] < normal_cos
+    edge[1:] |= nx[1:] * nx[:-1] + ny[1:] * ny[:-1] + nz[1:] * nz[:-1] < normal_cos
     edge = cv2.dilate(edge.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     n_lab, lab = cv2.connectedComponents((~edge).view(np.uint8), connectivity=4)
     return lab.astype(np.int32), n_lab - 1
@@ -133,11 +139,12 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
     else:
         dc, dr, Ks = depth_cur_m, depth_ref_m, K
     dc = np.ascontiguousarray(dc)
-    mov = moving_pixels(depth_residual(dc, np.ascontiguousarray(dr), T_ref_cur, Ks), dc, thr_m)
+    proj = project_depth(dc, T_ref_cur, Ks)  # shared by the depth and the flow test
+    mov = moving_pixels(depth_residual(dc, np.ascontiguousarray(dr), T_ref_cur, Ks, proj), dc, thr_m)
     if flow_px > 0 and gray_cur is not None and gray_ref is not None:
         check_image_pair("motion gray/depth", gray_cur, depth_cur_m)
         gc, gr = _downsample_gray(gray_cur, s), _downsample_gray(gray_ref, s)
-        res = flow_residual_px(gc, gr, dc, T_ref_cur, Ks, flow_min_eig, fb_max_px=flow_fb_px / s)
+        res = flow_residual_px(gc, gr, dc, T_ref_cur, Ks, flow_min_eig, fb_max_px=flow_fb_px / s, proj=proj)
         # Residual and vote window are in subsampled px.
         fmov = flow_moving(res, flow_px / s, max(3, (17 // s) | 1)) & (dc > 0)
     else:

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
-from rgs_edge.perception.warp import backproject, transform_project
+from rgs_edge.perception.warp import project_depth
 
 # Residuals (px at the check's resolution) that a small pose error explains; only these enter
 # the debias median. A larger uniform shift is a tracking failure, not something to correct
@@ -36,16 +36,16 @@ def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray) -> np.ndarray:
     return dis.calc(gray_cur, gray_ref, None)
 
 
-def predicted_flow(depth_cur_m: np.ndarray, T_ref_cur: np.ndarray, K: np.ndarray) -> np.ndarray:
+def predicted_flow(depth_cur_m: np.ndarray, T_ref_cur: np.ndarray, K: np.ndarray, proj=None) -> np.ndarray:
     """(H,W,2) float32 flow a static world shows from the current to the reference frame (px);
-    NaN where the current depth is invalid or the point leaves the reference view."""
+    NaN where the current depth is invalid or the point leaves the reference view.
+    proj: warp.project_depth(depth_cur_m, T_ref_cur, K) when the caller has it already."""
     check_array("flow depth_cur_m", depth_cur_m, (None, None), np.float32)
     h, w = depth_cur_m.shape
     out = np.full((h, w, 2), np.nan, np.float32)
-    ys, xs = np.nonzero(depth_cur_m > 0)
+    ys, xs, u, v, z = proj if proj is not None else project_depth(depth_cur_m, T_ref_cur, K)
     if ys.size == 0:
         return out
-    u, v, z = transform_project(backproject(depth_cur_m, K, ys, xs), T_ref_cur, K)
     ok = np.isfinite(u) & np.isfinite(v) & (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
     out[ys[ok], xs[ok], 0] = u[ok] - xs[ok]
     out[ys[ok], xs[ok], 1] = v[ok] - ys[ok]
@@ -72,29 +72,30 @@ def forward_backward_error(flow_fwd: np.ndarray, flow_bwd: np.ndarray) -> np.nda
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     back = cv2.remap(flow_bwd, xx + flow_fwd[..., 0], yy + flow_fwd[..., 1], cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=(np.nan, np.nan))
-    return np.linalg.norm(flow_fwd + back, axis=-1).astype(np.float32)
+    s = flow_fwd + back
+    return np.hypot(s[..., 0], s[..., 1]).astype(np.float32)
 
 
 def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np.ndarray,
                      T_ref_cur: np.ndarray, K: np.ndarray, min_eig: float,
-                     debias: bool = True, fb_max_px: float = 0.0) -> np.ndarray:
+                     debias: bool = True, fb_max_px: float = 0.0, proj=None) -> np.ndarray:
     """(H,W) float32 magnitude (px, at this resolution) of observed minus predicted flow from the
     current to the reference frame; NaN where undecidable (no depth, out of view, no texture,
     and with fb_max_px > 0 a forward-backward error above it: forward_backward_error).
     debias removes the median residual vector first (tracked-pose error is a near-uniform shift)."""
     check_image_pair("flow gray/depth", gray_cur, depth_cur_m)
     obs = dense_flow(gray_cur, gray_ref)
-    pred = predicted_flow(depth_cur_m, T_ref_cur, K)
+    pred = predicted_flow(depth_cur_m, T_ref_cur, K, proj)
     r = obs - pred
     ok = np.isfinite(r[..., 0]) & textured(gray_cur, min_eig)
     if fb_max_px > 0:
         with np.errstate(invalid="ignore"):
             ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur)) <= fb_max_px
     if debias:
-        small = ok & (np.linalg.norm(np.nan_to_num(r), axis=-1) < DEBIAS_MAX_PX)
+        small = ok & (np.hypot(r[..., 0], r[..., 1]) < DEBIAS_MAX_PX)  # NaN compares False
         if np.count_nonzero(small) > 100:
             r -= np.median(r[small], axis=0)
-    mag = np.linalg.norm(r, axis=-1).astype(np.float32)
+    mag = np.hypot(r[..., 0], r[..., 1]).astype(np.float32)
     mag[~ok] = np.nan
     return mag
 

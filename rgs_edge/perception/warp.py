@@ -30,6 +30,16 @@ def transform_project(P_src: np.ndarray, T_dst_src: np.ndarray, K: np.ndarray
     return u, v, z
 
 
+def project_depth(depth_m: np.ndarray, T_dst_src: np.ndarray, K: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every valid pixel of depth_m (H,W) of camera src into camera dst (same K) ->
+    (ys, xs, u, v, z), each (N,): the one projection both motion tests of a frame pair share."""
+    check_array("project depth_m", depth_m, (None, None), np.float32)
+    ys, xs = np.nonzero(depth_m > 0)
+    u, v, z = transform_project(backproject(depth_m, K, ys, xs), T_dst_src, K)
+    return ys, xs, u, v, z
+
+
 def splat_zbuffer(u: np.ndarray, v: np.ndarray, z: np.ndarray, h: int, w: int
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Nearest-pixel splat keeping the closest z -> (zbuf (H,W) float32, 0 = empty; winner index
