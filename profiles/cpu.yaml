@@ -20,6 +20,9 @@ perception:
   # to a fast camera the union masked most of the static view and starved the tracker.
   detect:
     memory_max_overlap: 0.3
+    # The segmenter also fires on posters and other pictures of people: a part of its mask
+    # flush with its surroundings (no depth step along its outline) is a picture, not a body.
+    flush_min_fraction: 0.15
   session:
     cpu_threads: 1          # ONNX Runtime intra-op threads: the model runs on the perception thread
   # Masks move with their own flow as well as the camera, and a person cut by the image edge

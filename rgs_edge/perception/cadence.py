@@ -241,8 +241,8 @@ class MaskScheduler:
             else:
                 gray = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
         self._last = self._record(frame, mask, gray, gray_s)
-        # its own record: _last may become the union (detect.memory)
-        self._last_raw = self._record(frame, mask, gray, gray_s) if self.cfg.detect.memory else None
+        # the same record (never mutated): _last may be replaced by the union (detect.memory)
+        self._last_raw = self._last if self.cfg.detect.memory else None
 
     def _record(self, frame: Frame, mask: Mask, gray, gray_s) -> _Detected:
         s = self.cfg.propagate.scale
@@ -333,7 +333,8 @@ class MaskScheduler:
                               flow_px=self.cfg.motion.flow_px,
                               flow_min_eig=self.cfg.motion.flow_min_eig,
                               flow_surface_fraction=self.cfg.motion.flow_surface_fraction,
-                              flow_fb_px=self.cfg.motion.flow_fb_px)
+                              flow_fb_px=self.cfg.motion.flow_fb_px,
+                              flow_preset=self.cfg.motion.flow_preset)
             self._motion_cache = (L, mov)
         mov = self._motion_cache[1]
         if L == frame.frame_id:

@@ -92,11 +92,22 @@ class DetectConfig:
     # (the person was missed, not found again a little shifted: that copy only widens the
     # mask beside the person). 1 = always join (the plain union).
     memory_max_overlap: float = 1.0
+    # Pictures are not people: a detected blob whose outline shows a depth step to what lies
+    # behind it (more than flush_jump_m, scaled up with depth like the motion check) on less
+    # than flush_min_fraction of its outline is flush with its surroundings (a poster on a
+    # wall) and dropped before dilation. A person stands in front of the room on nearly all
+    # of it, even standing still; the motion check still catches anything flush that moves.
+    # 0 = off.
+    flush_min_fraction: float = 0.0
+    flush_jump_m: float = 0.1
     selfie: SelfieConfig = SelfieConfig()
     yolo: YoloConfig = YoloConfig()
 
     def validate(self, path: str = "perception.detect") -> None:
         _check_fraction(path, "memory_max_overlap", self.memory_max_overlap)
+        _check_fraction(path, "flush_min_fraction", self.flush_min_fraction)
+        if self.flush_jump_m <= 0:
+            raise ConfigError(f"{path}.flush_jump_m: must be > 0, got {self.flush_jump_m}")
         if self.dilate_px < 0:
             raise ConfigError(f"{path}.dilate_px: must be >= 0, got {self.dilate_px}")
 
@@ -197,6 +208,9 @@ class MotionConfig:
     # onto wrong matches on fine repetitive texture (gravel floor) and has no true match in
     # disocclusions; both fail the round trip. 0 = off (one flow per check instead of two).
     flow_fb_px: float = 0.0
+    # DIS optical-flow preset of the flow test: "medium" or "fast" (about half the CPU per flow
+    # at the check's resolution, coarser patches).
+    flow_preset: Literal["fast", "medium"] = "medium"
     # surface_fraction for regions found by the flow test: their seeds cover a moving face
     # broadly, and a lower value lets stray seeds beside the object take the floor along.
     flow_surface_fraction: float = 0.1

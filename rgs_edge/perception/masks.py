@@ -99,6 +99,110 @@ def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dila
     return dilate(kept, d), tuple(dets)
 
 
+def depth_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05) -> tuple[np.ndarray, int]:
+    """mask (h,w) bool split where the depth jumps by more than rel_jump * z between neighbours
+    -> (labels (h,w) int32, 0 = outside or on a jump; count). A segmenter blob that runs from a
+    person over a poster behind them comes apart at the person's outline."""
+    d = depth_m
+    edge = ~mask | (d <= 0)
+    zr = np.maximum(d, 0.1)
+    ok = d > 0  # a hole in the depth is no surface jump
+    jx = (np.abs(d[:, 1:] - d[:, :-1]) > rel_jump * zr[:, 1:]) & ok[:, 1:] & ok[:, :-1]
+    jy = (np.abs(d[1:] - d[:-1]) > rel_jump * zr[1:]) & ok[1:] & ok[:-1]
+    edge[:, 1:] |= jx
+    edge[1:] |= jy
+    n, lab = cv2.connectedComponents((~edge).view(np.uint8), connectivity=4)
+    return lab.astype(np.int32), n - 1
+
+
+def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
+                          ring_px: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """How much of each part's outline shows the depth step of a body in front of its background.
+
+    mask (h,w) bool, depth_m (h,w) float32 (0 = no depth) -> (labels (h,w) int32 of the parts
+    (depth_parts: the mask's blobs split at depth jumps), ring px (n+1,), stepped px (n+1,),
+    level px (n+1,), index 0 unused). The ring is the band of ring_px outside a part (valid depth, away from the
+    image edge, where a part cut by the edge has no outline; the mask's other parts count as
+    surroundings); a ring pixel is stepped when it lies farther than jump_m * max(1, z / 1 m)
+    behind the nearest depth of the part within ring_px. A person in a room steps on most of
+    the ring; a picture on a wall (a poster the segmenter takes for a person) on almost none.
+    A ring pixel is level when its depth is within that step of the part's: a picture's
+    ring is level nearly all round, a part of a body behind a nearer part (a torso behind an
+    arm) is not."""
+    check_array("outline mask", mask, (None, None), np.bool_)
+    check_array("outline depth_m", depth_m, mask.shape, np.float32)
+    lab, n = depth_parts(mask, depth_m)
+    n_ring, n_step, n_level = (np.zeros(n + 1, np.int64) for _ in range(3))
+    if n == 0:
+        return lab, n_ring, n_step, n_level
+    h, w = mask.shape
+    r = max(1, int(ring_px))
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    inside = np.zeros((h, w), bool)
+    inside[r:h - r, r:w - r] = True
+    valid = (depth_m > 0) & inside
+    boxes = {}
+    ys, xs = np.nonzero(lab)
+    order = np.argsort(lab[ys, xs], kind="stable")
+    ls = lab[ys, xs][order]
+    cuts = np.flatnonzero(np.diff(ls)) + 1
+    for ids_y, ids_x, i in zip(np.split(ys[order], cuts), np.split(xs[order], cuts), ls[np.r_[0, cuts]]):
+        boxes[int(i)] = (max(0, ids_y.min() - r), min(h, ids_y.max() + r + 1),
+                         max(0, ids_x.min() - r), min(w, ids_x.max() + r + 1))
+    for i, (y0, y1, x0, x1) in boxes.items():
+        part = lab[y0:y1, x0:x1] == i
+        d = depth_m[y0:y1, x0:x1]
+        near_in = cv2.erode(np.where(part & (d > 0), d, np.float32(np.inf)).astype(np.float32), k)
+        ring = cv2.dilate(part.view(np.uint8), k).view(bool) & ~part & valid[y0:y1, x0:x1]
+        tol = jump_m * np.maximum(1.0, d)
+        with np.errstate(invalid="ignore"):
+            stepped = ring & (d - near_in > tol)
+            level = ring & (np.abs(d - near_in) <= tol)
+        n_ring[i], n_step[i], n_level[i] = (np.count_nonzero(a) for a in (ring, stepped, level))
+    return lab, n_ring, n_step, n_level
+
+
+def drop_flush_blobs(mask: np.ndarray, depth_m: np.ndarray, jump_m: float, min_fraction: float,
+                     min_ring_px: int = 8, step: int = 4) -> tuple[np.ndarray, int]:
+    """mask (H,W) bool without the parts whose outline (outline_step_fraction, on the grid of
+    every `step`-th pixel: an outline needs no finer sampling) steps on less than min_fraction
+    of its ring while at least half of the ring is level with it: flush with what surrounds
+    them, so a picture, not a body. Parts with fewer
+    than min_ring_px ring samples (outline almost all at the image edge or without depth) are
+    kept: nothing says they are flat. -> (mask, parts dropped)."""
+    if min_fraction <= 0 or not mask.any():
+        return mask.copy(), 0
+    check_array("flush mask", mask, (None, None), np.bool_)
+    check_array("flush depth_m", depth_m, mask.shape, np.float32)
+    s = max(1, int(step))
+    m_s, d_s = np.ascontiguousarray(mask[::s, ::s]), np.ascontiguousarray(depth_m[::s, ::s])
+    lab, n_ring, n_step, n_level = outline_step_fraction(m_s, d_s, jump_m, ring_px=max(1, round(10 / s)))
+    drop = (n_ring >= min_ring_px) & (n_step < min_fraction * n_ring) & (2 * n_level >= n_ring)
+    drop[0] = False
+    if not drop.any():
+        return mask.copy(), 0
+    gone = drop[lab]
+    # The jump lines between parts belong to no part: those beside a dropped part and no kept
+    # one go with it.
+    kept = (lab > 0) & ~gone
+    ring1 = np.ones((3, 3), np.uint8)
+    gone |= m_s & (lab == 0) & cv2.dilate(gone.view(np.uint8), ring1).view(bool) & \
+        ~cv2.dilate(kept.view(np.uint8), ring1).view(bool)
+    h, w = mask.shape
+
+    def up(a: np.ndarray) -> np.ndarray:
+        return cv2.resize(a.view(np.uint8), (a.shape[1] * s, a.shape[0] * s),
+                          interpolation=cv2.INTER_NEAREST)[:h, :w]
+
+    # A grid sample stands for the s x s pixels after it, and the jump line beside a part is one
+    # sample wide: within 2 samples of a kept part the pixels stay (a body's outline is never
+    # cut by the coarse grid).
+    near_kept = cv2.dilate(up(kept), np.ones((4 * s + 1, 4 * s + 1), np.uint8)).view(bool)
+    # and a dropped sample takes the pixels between it and its neighbours on every side
+    gone_px = cv2.dilate(up(gone), np.ones((2 * s - 1, 2 * s - 1), np.uint8)).view(bool)
+    return mask & ~(gone_px & ~near_kept), int(np.count_nonzero(drop))
+
+
 def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: float) -> np.ndarray:
     """The 8-connected regions of `carried` of which at most `max_overlap` (fraction of the
     region's area) lies in `fresh` (both (H,W) bool): what a newer mask missed entirely, not an
@@ -107,10 +211,10 @@ def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: flo
     check_array("fresh mask", fresh, carried.shape, np.bool_)
     if max_overlap >= 1.0 or not carried.any():
         return carried.copy()
-    n, labels = cv2.connectedComponents(carried.view(np.uint8), connectivity=8)
-    area = np.bincount(labels.ravel(), minlength=n)
-    inside = np.bincount(labels.ravel(), weights=fresh.ravel().astype(np.float64), minlength=n)
-    keep = inside <= max_overlap * np.maximum(area, 1)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(carried.view(np.uint8), connectivity=8)
+    area = stats[:, cv2.CC_STAT_AREA]
+    inside = np.bincount(labels[fresh], minlength=n)  # only the fresh pixels: a weighted count
+    keep = inside <= max_overlap * np.maximum(area, 1)  # over the whole image costs more
     keep[0] = False
     return keep[labels]
 

@@ -120,7 +120,7 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
                 surface_fraction: float = 0.0, *, gray_cur: np.ndarray | None = None,
                 gray_ref: np.ndarray | None = None, flow_px: float = 0.0,
                 flow_min_eig: float = 1e-3, flow_surface_fraction: float = 0.1,
-                flow_fb_px: float = 0.0) -> np.ndarray:
+                flow_fb_px: float = 0.0, flow_preset: str = "medium") -> np.ndarray:
     """Moving regions of the current frame (H,W) bool. `downscale` > 1 works on a subsampled grid
     (nearest, so depths are never blended across edges) and upsamples the result.
     surface_fraction > 0 grows the regions to the smooth surfaces they mark (grow_to_surfaces):
@@ -144,7 +144,8 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
     if flow_px > 0 and gray_cur is not None and gray_ref is not None:
         check_image_pair("motion gray/depth", gray_cur, depth_cur_m)
         gc, gr = _downsample_gray(gray_cur, s), _downsample_gray(gray_ref, s)
-        res = flow_residual_px(gc, gr, dc, T_ref_cur, Ks, flow_min_eig, fb_max_px=flow_fb_px / s, proj=proj)
+        res = flow_residual_px(gc, gr, dc, T_ref_cur, Ks, flow_min_eig, fb_max_px=flow_fb_px / s, proj=proj,
+                               preset=flow_preset)
         # Residual and vote window are in subsampled px.
         fmov = flow_moving(res, flow_px / s, max(3, (17 // s) | 1)) & (dc > 0)
     else:

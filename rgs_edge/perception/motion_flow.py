@@ -27,12 +27,15 @@ from rgs_edge.perception.warp import project_depth
 DEBIAS_MAX_PX = 3.0
 
 
-def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray) -> np.ndarray:
+DIS_PRESETS = {"fast": cv2.DISOPTICAL_FLOW_PRESET_FAST, "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+
+
+def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium") -> np.ndarray:
     """(H,W,2) float32 flow (dx, dy) px: gray_cur(y, x) ~ gray_ref(y + dy, x + dx).
-    DIS optical flow (medium preset: a few ms at 320x240 on one core)."""
+    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half)."""
     check_array("flow gray_cur", gray_cur, (None, None), np.uint8)
     check_image_pair("flow gray cur/ref", gray_cur, gray_ref)
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    dis = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
     return dis.calc(gray_cur, gray_ref, None)
 
 
@@ -78,19 +81,20 @@ def forward_backward_error(flow_fwd: np.ndarray, flow_bwd: np.ndarray) -> np.nda
 
 def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np.ndarray,
                      T_ref_cur: np.ndarray, K: np.ndarray, min_eig: float,
-                     debias: bool = True, fb_max_px: float = 0.0, proj=None) -> np.ndarray:
+                     debias: bool = True, fb_max_px: float = 0.0, proj=None,
+                     preset: str = "medium") -> np.ndarray:
     """(H,W) float32 magnitude (px, at this resolution) of observed minus predicted flow from the
     current to the reference frame; NaN where undecidable (no depth, out of view, no texture,
     and with fb_max_px > 0 a forward-backward error above it: forward_backward_error).
     debias removes the median residual vector first (tracked-pose error is a near-uniform shift)."""
     check_image_pair("flow gray/depth", gray_cur, depth_cur_m)
-    obs = dense_flow(gray_cur, gray_ref)
+    obs = dense_flow(gray_cur, gray_ref, preset)
     pred = predicted_flow(depth_cur_m, T_ref_cur, K, proj)
     r = obs - pred
     ok = np.isfinite(r[..., 0]) & textured(gray_cur, min_eig)
     if fb_max_px > 0:
         with np.errstate(invalid="ignore"):
-            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur)) <= fb_max_px
+            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= fb_max_px
     if debias:
         small = ok & (np.hypot(r[..., 0], r[..., 1]) < DEBIAS_MAX_PX)  # NaN compares False
         if np.count_nonzero(small) > 100:

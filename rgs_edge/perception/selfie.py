@@ -18,7 +18,8 @@ from rgs_edge.core.checks import check_array
 from rgs_edge.core.types import Frame, Mask
 from rgs_edge.errors import ModelError
 from rgs_edge.perception.config import PerceptionConfig
-from rgs_edge.perception.masks import Letterbox, blobs_kept, dilate, letterbox, remove_small, unletterbox
+from rgs_edge.perception.masks import (Letterbox, blobs_kept, dilate, drop_flush_blobs, letterbox, remove_small,
+                                      unletterbox)
 from rgs_edge.perception.session import ModelSession, check_finite, open_model
 
 log = logging.getLogger(__name__)
@@ -55,7 +56,7 @@ class SelfieSegmenter:
         self.in_h, self.in_w = int(shape[1]), int(shape[2])
         self.resize = cfg.detect.selfie.resize
         self.last_ms: dict[str, float] = {}
-        self.counts: dict[str, int] = {}  # Detector protocol; a raw model counts nothing
+        self.counts: dict[str, int] = {}  # Detector protocol: blobs dropped as flush (pictures)
 
     def close(self) -> None:
         """Detector protocol: nothing to release (the session goes with the object)."""
@@ -88,8 +89,13 @@ class SelfieSegmenter:
         t2 = time.perf_counter_ns()
         h, w = frame.rgb.shape[:2]
         prob = unletterbox(prob_in.astype(np.float32), lb, prob_in.shape[1], prob_in.shape[0], w, h)
-        dyn, dets = blobs_kept(prob > self.cfg.detect.selfie.threshold, prob, self.cfg.detect.selfie.min_area_px,
-                               self.cfg.detect.dilate_px, "person", 0)
+        raw = prob > self.cfg.detect.selfie.threshold
+        dc = self.cfg.detect
+        if dc.flush_min_fraction > 0:
+            raw, dropped = drop_flush_blobs(raw, frame.depth_m, dc.flush_jump_m, dc.flush_min_fraction)
+            if dropped:
+                self.counts["flush_blobs_dropped"] = self.counts.get("flush_blobs_dropped", 0) + dropped
+        dyn, dets = blobs_kept(raw, prob, self.cfg.detect.selfie.min_area_px, dc.dilate_px, "person", 0)
         t3 = time.perf_counter_ns()
         self.last_ms = {"pre": (t1 - t0) / 1e6, "infer": (t2 - t1) / 1e6, "post": (t3 - t2) / 1e6}
         return Mask(frame.frame_id, dyn, dets, "detector")

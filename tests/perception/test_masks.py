@@ -1,0 +1,104 @@
+"""Pure mask helpers: the flush-blob veto (pictures are not people)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rgs_edge.errors import ShapeError
+from rgs_edge.perception.masks import drop_flush_blobs, outline_step_fraction
+
+
+def _room(h=120, w=160):
+    """A wall 3 m away with a person-shaped block 1.8 m away and a poster on the wall."""
+    depth = np.full((h, w), 3.0, np.float32)
+    person = np.zeros((h, w), bool)
+    person[30:100, 20:50] = True
+    depth[person] = 1.8
+    poster = np.zeros((h, w), bool)
+    poster[30:70, 90:130] = True  # same depth as the wall: flush
+    return depth, person, poster
+
+
+def test_outline_of_a_body_steps_and_of_a_picture_does_not():
+    depth, person, poster = _room()
+    lab, n_ring, n_step, n_level = outline_step_fraction(person | poster, depth, 0.1)
+    p, q = lab[60, 30], lab[50, 100]
+    assert p != q and n_ring[p] > 20 and n_ring[q] > 20
+    assert n_step[p] / n_ring[p] > 0.9
+    assert n_step[q] == 0 and n_level[q] == n_ring[q] and n_level[p] < 0.1 * n_ring[p]
+
+
+def test_drop_flush_blobs_keeps_the_person_and_drops_the_poster():
+    depth, person, poster = _room()
+    # a segmenter mask a few px wider than the body still sees the step within the ring
+    wide = np.zeros_like(person)
+    wide[27:103, 17:53] = True
+    kept, dropped = drop_flush_blobs(wide | poster, depth, 0.1, 0.15)
+    assert kept[person].all() and not (kept & poster).any()
+    # (the strips of wall the wide mask holds beside the body are flush too: they may go)
+    assert np.count_nonzero(kept & ~wide) == 0
+    assert drop_flush_blobs(wide | poster, depth, 0.1, 0.0)[1] == 0  # 0 = off
+    # a blob whose outline has no depth around it (sensor holes) is kept: nothing says it is flat
+    holes = depth.copy()
+    holes[15:85, 75:145] = 0
+    holes[poster] = 3.0
+    kept, dropped = drop_flush_blobs(poster, holes, 0.1, 0.15)
+    assert dropped == 0 and (kept == poster).all()
+
+
+def test_a_poster_behind_a_person_comes_apart_from_them_and_goes():
+    depth, person, poster = _room()
+    poster2 = np.zeros_like(person)
+    poster2[40:80, 45:90] = True  # on the wall behind the person, one blob with them
+    depth2 = depth.copy()
+    depth2[person] = 1.8
+    blob = person | poster2
+    kept, dropped = drop_flush_blobs(blob, depth2, 0.1, 0.15, step=2)
+    assert dropped == 1 and kept[person].all()
+    # all but the band of 2 grid samples kept beside the body
+    assert np.count_nonzero(kept & poster2 & ~person) <= 0.15 * np.count_nonzero(poster2 & ~person)
+
+
+def test_a_body_part_behind_a_nearer_part_is_kept():
+    depth = np.full((120, 160), 3.0, np.float32)
+    torso = np.zeros((120, 160), bool)
+    torso[30:100, 40:100] = True
+    depth[torso] = 2.0
+    depth[25:105, 30:45] = depth[25:105, 95:110] = 1.6  # arms in front on both sides
+    depth[25:35, 30:110] = depth[95:105, 30:110] = 1.6  # and above and below: the torso has no outline to the room
+    body = np.zeros_like(torso)
+    body[25:105, 30:110] = True
+    kept, dropped = drop_flush_blobs(body, depth, 0.1, 0.15, step=2)
+    assert dropped == 0 and (kept == body).all()
+
+
+def test_the_step_scales_with_depth_like_the_motion_check():
+    depth, person, _ = _room()
+    far = depth * 4.0  # 7.2 m in front of 12 m: 4.8 m step, more than 0.1 * 7.2
+    _, n_ring, n_step, _ = outline_step_fraction(person, far, 0.1)
+    assert n_step[1] / n_ring[1] > 0.9
+    _, n_ring, n_step, _ = outline_step_fraction(person, far, 1.0)  # 1 m * 7.2 > the step on the ring
+    assert n_step[1] == 0
+
+
+def test_outline_checks_shapes():
+    depth, person, _ = _room()
+    with pytest.raises(ShapeError):
+        outline_step_fraction(person, depth[:, :50], 0.1)
+
+
+def test_regions_not_covered_keeps_only_what_the_fresh_mask_missed():
+    from rgs_edge.perception.masks import regions_not_covered
+
+    carried = np.zeros((50, 60), bool)
+    carried[5:15, 5:15] = True  # found again: 100 % inside fresh
+    carried[20:30, 20:30] = True  # 20 % inside fresh
+    carried[35:45, 40:50] = True  # missed entirely
+    fresh = np.zeros_like(carried)
+    fresh[5:15, 5:15] = True
+    fresh[20:22, 20:30] = True
+    got = regions_not_covered(carried, fresh, 0.3)
+    assert got[25, 25] and got[40, 45] and not got[10, 10]
+    assert np.count_nonzero(got) == 200
+    assert (regions_not_covered(carried, fresh, 1.0) == carried).all()
