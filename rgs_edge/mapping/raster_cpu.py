@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import torch
 
+from rgs_edge.core.spans import span
 from rgs_edge.errors import ConfigError
 from rgs_edge.mapping.gaussians import Gaussians, view_colors
 from rgs_edge.mapping.raster_cpu_project import project_ewa_cpu
@@ -99,15 +100,15 @@ class _Composite(torch.autograd.Function):
                 settings: RasterSettings):
         k = _kernels()
         ts = settings.tile_size
-        tiles_x, tiles_y = -(-width // ts), -(-height // ts)
         params = np.empty((means2d.shape[0], 6), np.float32)
         params[:, 0:2] = _f32(means2d)
         params[:, 2:5] = _f32(conics)
         params[:, 5] = _f32(opacities)
         feats_np = _f32(feats)
         radii_np = np.ascontiguousarray(radii.cpu().numpy(), dtype=np.int64)
-        tile_start, glist = k.bin_tiles(params[:, 0:2].copy(), radii_np, _f32(z), tiles_x, tiles_y, ts)
-        ext = k.alpha_extents(params)
+        with span("mapper.raster.bin"):
+            ext = k.alpha_extents(params)
+            tile_start, glist = k.bin_tiles(params, ext, radii_np, _f32(z), width, height, ts)
         threads = _n_threads(settings.threads)
         shares = _split_tiles(tile_start, threads)
         out = np.zeros((height, width, feats_np.shape[1]), np.float32)
@@ -119,7 +120,8 @@ class _Composite(torch.autograd.Function):
             k.forward_tiles(params, feats_np, ext, tile_start, glist, share, width, height, ts, t_min, out,
                             T_final, n_last)
 
-        _run(fwd, shares, threads)
+        with span("mapper.raster.forward"):
+            _run(fwd, shares, threads)
         ctx.state = (params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads)
         ctx.dtype = means2d.dtype
         return torch.from_numpy(out).to(means2d.dtype)
@@ -135,7 +137,9 @@ class _Composite(torch.autograd.Function):
             k.backward_tiles(params, feats_np, ext, tile_start, glist, share, T_final, n_last, dout_np, width,
                              height, ts, rows)
 
-        _run(bwd, shares, threads)
-        grad = torch.from_numpy(k.reduce_rows(rows, glist, params.shape[0])).to(ctx.dtype)
+        with span("mapper.raster.backward"):
+            _run(bwd, shares, threads)
+        with span("mapper.raster.reduce"):
+            grad = torch.from_numpy(k.reduce_rows(rows, glist, params.shape[0])).to(ctx.dtype)
         n_g = k.N_GRAD
         return (grad[:, 0:2], grad[:, 2:5], grad[:, 5], grad[:, n_g:], None, None, None, None, None)

@@ -4,8 +4,8 @@ Data layout (float32, C-contiguous): params (N,6) = u, v (px), conic A, B, C, op
 (N,5) = what is composited (rgb, camera z, 1); ext (N,3) = half-width and half-height (px)
 of the box outside which opacity * G < ALPHA_MIN, and the exponent below which it is. Tiles are
 ts x ts px (ts <= MAX_TILE), row-major over the image. A tile's list holds the Gaussians whose
-3-sigma square touches it (the torch reference's rule, so both composite the same sets), sorted
-front to back.
+3-sigma square (the torch reference's rule) and alpha box both touch it, sorted front to back:
+the same contributions as the reference's lists, without the entries that add nothing.
 
 Both passes vectorise across pixels (SIMD lanes), which is what makes them fast: a tile's pixels
 live in one float32 state array, field after field (PMAX lanes each), and inside a field in
@@ -105,48 +105,6 @@ def exp_nonpos(x):
 
 
 @numba.njit(**_JIT)
-def bin_tiles(means2d, radii, z, tiles_x, tiles_y, ts):
-    """means2d (N,2) f32 px, radii (N,) int, z (N,) depth -> (tile_start (T+1,) int64,
-    glist (M,) int32): tile t's Gaussians are glist[tile_start[t]:tile_start[t+1]], near first."""
-    n = means2d.shape[0]
-    n_tiles = tiles_x * tiles_y
-    x0 = np.empty(n, np.int64)
-    x1 = np.empty(n, np.int64)
-    y0 = np.empty(n, np.int64)
-    y1 = np.empty(n, np.int64)
-    counts = np.zeros(n_tiles + 1, np.int64)
-    for i in range(n):
-        r = radii[i]
-        if r <= 0:
-            x0[i] = x1[i] = y0[i] = y1[i] = 0
-            continue
-        u = means2d[i, 0]
-        v = means2d[i, 1]
-        rf = np.float32(r)
-        x0[i] = min(max(int(math.floor((u - rf) / ts)), 0), tiles_x)
-        x1[i] = min(max(int(math.floor((u + rf) / ts)) + 1, 0), tiles_x)
-        y0[i] = min(max(int(math.floor((v - rf) / ts)), 0), tiles_y)
-        y1[i] = min(max(int(math.floor((v + rf) / ts)) + 1, 0), tiles_y)
-        for ty in range(y0[i], y1[i]):
-            for tx in range(x0[i], x1[i]):
-                counts[ty * tiles_x + tx + 1] += 1
-    tile_start = np.cumsum(counts)
-    fill = tile_start[:-1].copy()
-    glist = np.empty(tile_start[-1], np.int32)
-    order = np.argsort(z, kind="mergesort")  # stable: equal depths keep index order
-    for k in range(n):
-        i = order[k]
-        if radii[i] <= 0:
-            continue
-        for ty in range(y0[i], y1[i]):
-            for tx in range(x0[i], x1[i]):
-                t = ty * tiles_x + tx
-                glist[fill[t]] = i
-                fill[t] += 1
-    return tile_start, glist
-
-
-@numba.njit(**_JIT)
 def alpha_extents(params):
     """params (N,6) -> (N,3): half extents (px) of the box where opacity * G can reach
     ALPHA_MIN (0.5 d^T Sigma^-1 d <= log(opacity / ALPHA_MIN)), and that bound on the exponent."""
@@ -168,6 +126,94 @@ def alpha_extents(params):
         ext[i, 0] = math.sqrt(tau * C / det) + 1e-3
         ext[i, 1] = math.sqrt(tau * A / det) + 1e-3
     return ext
+
+
+@numba.njit(**_JIT)
+def _argsort_positive(keys, idx):
+    """idx (n,) int32 reordered so that keys[idx] ascends; keys (N,) float32 > 0 at idx (their
+    bits then order as unsigned ints). LSD radix sort, 11 bits a pass: stable, O(n)."""
+    bits = keys.view(np.uint32)
+    n = idx.shape[0]
+    tmp = np.empty_like(idx)
+    count = np.empty(2049, np.int64)
+    for shift in (0, 11, 22):
+        count[:] = 0
+        for j in range(n):
+            count[((bits[idx[j]] >> np.uint32(shift)) & np.uint32(2047)) + 1] += 1
+        for d in range(2048):
+            count[d + 1] += count[d]
+        for j in range(n):
+            d = (bits[idx[j]] >> np.uint32(shift)) & np.uint32(2047)
+            tmp[count[d]] = idx[j]
+            count[d] += 1
+        idx, tmp = tmp, idx
+    return idx
+
+
+@numba.njit(**_JIT)
+def bin_tiles(params, ext, radii, z, width, height, ts):
+    """params (N,6), ext (N,3) from alpha_extents, radii (N,) int (0 = culled), z (N,) camera
+    depth -> (tile_start (T+1,) int64, glist (M,) int32): tile t's Gaussians are
+    glist[tile_start[t]:tile_start[t+1]], near first (equal depths in index order). A tile
+    lists a Gaussian when its 3-sigma square touches the tile (the torch reference's rule) and
+    so does its alpha box (outside it every alpha is below ALPHA_MIN, so leaving those tiles out
+    changes no pixel)."""
+    n = params.shape[0]
+    tiles_x = (width + ts - 1) // ts
+    tiles_y = (height + ts - 1) // ts
+    rect = np.zeros((n, 4), np.int64)  # tx0, tx1, ty0, ty1
+    counts = np.zeros(tiles_x * tiles_y + 1, np.int64)
+    n_vis = 0
+    for i in range(n):
+        r = radii[i]
+        if r <= 0:
+            continue
+        u = params[i, 0]
+        v = params[i, 1]
+        rf = np.float32(r)
+        tx0 = min(max(int(math.floor((u - rf) / ts)), 0), tiles_x)
+        tx1 = min(max(int(math.floor((u + rf) / ts)) + 1, 0), tiles_x)
+        ty0 = min(max(int(math.floor((v - rf) / ts)), 0), tiles_y)
+        ty1 = min(max(int(math.floor((v + rf) / ts)) + 1, 0), tiles_y)
+        # the pixels of the alpha box (as _box clips it), then their tiles
+        px0 = max(int(math.ceil(u - ext[i, 0])), 0)
+        px1 = min(int(math.floor(u + ext[i, 0])), width - 1)
+        py0 = max(int(math.ceil(v - ext[i, 1])), 0)
+        py1 = min(int(math.floor(v + ext[i, 1])), height - 1)
+        if px1 < px0 or py1 < py0:
+            continue
+        tx0 = max(tx0, px0 // ts)
+        tx1 = min(tx1, px1 // ts + 1)
+        ty0 = max(ty0, py0 // ts)
+        ty1 = min(ty1, py1 // ts + 1)
+        if tx1 <= tx0 or ty1 <= ty0:
+            continue
+        rect[i, 0] = tx0
+        rect[i, 1] = tx1
+        rect[i, 2] = ty0
+        rect[i, 3] = ty1
+        n_vis += 1
+        for ty in range(ty0, ty1):
+            for tx in range(tx0, tx1):
+                counts[ty * tiles_x + tx + 1] += 1
+    order = np.empty(n_vis, np.int32)
+    j = 0
+    for i in range(n):
+        if rect[i, 1] > rect[i, 0]:
+            order[j] = i
+            j += 1
+    order = _argsort_positive(z, order)  # listed Gaussians are in front of the camera: z > 0
+    tile_start = np.cumsum(counts)
+    fill = tile_start[:-1].copy()
+    glist = np.empty(tile_start[-1], np.int32)
+    for j in range(n_vis):
+        i = order[j]
+        for ty in range(rect[i, 2], rect[i, 3]):
+            for tx in range(rect[i, 0], rect[i, 1]):
+                t = ty * tiles_x + tx
+                glist[fill[t]] = i
+                fill[t] += 1
+    return tile_start, glist
 
 
 @numba.njit(inline="always")

@@ -62,3 +62,40 @@ def test_backend_checks_the_kernels_tile_limit():
     from rgs_edge.mapping import raster_cpu
 
     assert raster_cpu.MAX_TILE == k.MAX_TILE
+
+
+def test_radix_argsort_is_a_stable_ascending_sort_of_positive_floats():
+    rng = np.random.default_rng(3)
+    z = np.concatenate([rng.random(5000) * 20.0 + 1e-3, np.full(300, 2.5), [1e-30, 3e38]]).astype(np.float32)
+    idx = np.flatnonzero(rng.random(z.size) < 0.8).astype(np.int32)
+    got = k._argsort_positive(z, idx.copy())
+    want = idx[np.argsort(z[idx], kind="stable")]
+    np.testing.assert_array_equal(got, want)
+
+
+def test_tile_lists_are_depth_ordered_and_drop_only_tiles_the_alpha_box_misses():
+    ts, w, h = 8, 64, 48
+    rng = np.random.default_rng(5)
+    n = 400
+    params = np.zeros((n, 6), np.float32)
+    params[:, 0] = rng.uniform(-20, w + 20, n)
+    params[:, 1] = rng.uniform(-20, h + 20, n)
+    sig = rng.uniform(0.3, 6.0, n)
+    params[:, 2] = 1.0 / sig**2
+    params[:, 4] = 1.0 / sig**2
+    params[:, 5] = rng.uniform(0.001, 1.0, n)
+    radii = np.ceil(3.0 * sig).astype(np.int64)
+    z = rng.uniform(0.5, 5.0, n).astype(np.float32)
+    ext = k.alpha_extents(params)
+    tile_start, glist = k.bin_tiles(params, ext, radii, z, w, h, ts)
+    tiles_x = -(-w // ts)
+    for t in range(tile_start.size - 1):
+        ids = glist[tile_start[t]:tile_start[t + 1]]
+        assert np.all(np.diff(z[ids]) >= 0)
+        ox, oy = (t % tiles_x) * ts, (t // tiles_x) * ts
+        for i in range(n):
+            u, v, r = params[i, 0], params[i, 1], radii[i]
+            in_square = (np.floor((u - r) / ts) <= t % tiles_x <= np.floor((u + r) / ts)
+                         and np.floor((v - r) / ts) <= t // tiles_x <= np.floor((v + r) / ts))
+            bx0, bx1, by0, by1 = k._box(u, v, ext[i, 0], ext[i, 1], ox, oy, min(ts, w - ox), min(ts, h - oy))
+            assert (i in ids) == (in_square and bx1 > bx0 and by1 > by0)
