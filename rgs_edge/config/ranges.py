@@ -53,6 +53,9 @@ RANGES: dict[str, dict[str, str]] = {
     "PoseGuardConfig": {
         "max_jump_m": ">0", "max_jump_deg": ">0", "driver_chi2_factor": ">=1", "min_drivers": ">=1",
         "max_region_fraction": "(0,1]", "margin_px": ">=0", "accept_ratio": "(0,1)"},
+    "CullingConfig": {
+        "redundant_ratio": "(0,1]", "min_observers": ">=1", "octave_tolerance": ">=0", "min_age_kfs": ">=1",
+        "min_point_kfs": ">=0", "compact_min_bad": ">=0"},
     "RelocConfig": {"max_candidates": ">=1", "min_inliers": ">=6"},
     "LoopConfig": {
         "min_kf_gap": ">=1", "every_n_kfs": ">=1", "max_candidates": ">=1", "min_score": ">=0", "min_inliers": ">=6",

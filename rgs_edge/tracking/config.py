@@ -157,6 +157,32 @@ class LoopConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class CullingConfig:
+    """Keyframe culling (ORB-SLAM3's LocalMapping::KeyFrameCulling): at each new keyframe, a
+    local keyframe whose map points (those with depth) are nearly all observed by enough other
+    keyframes at the same or a finer scale adds nothing and is removed; its frames are
+    re-anchored on the keyframe sharing most of its points, its observations erased, and the
+    pose graph and loop candidates shrink with it. This is what bounds the map, the pose graph
+    and the loop database over a long run in one place."""
+
+    enabled: bool = True
+    # share of a keyframe's depth-valid map points that must be redundant for it to be culled
+    redundant_ratio: float = 0.9
+    # a point is redundant when at least this many other keyframes observe it ...
+    min_observers: int = 3
+    # ... at an octave no coarser than the keyframe's own + this (ORB-SLAM: 1)
+    octave_tolerance: int = 1
+    # keyframes this new (kf ids from the newest) are never culled: local BA is still moving them
+    min_age_kfs: int = 2
+    # a map point left with fewer keyframe observations than this by a culling is culled too
+    # (ORB-SLAM erases an RGB-D point seen by one keyframe only)
+    min_point_kfs: int = 2
+    # the point table is compacted (bad points dropped, ids renumbered) once bad rows outnumber
+    # good ones and exceed this count
+    compact_min_bad: int = 50000
+
+
+@dataclass(frozen=True, slots=True)
 class PoseGuardConfig:
     """The pose-spike guard: a frame whose pose jumps against the motion model, driven by
     matches crowded in one image region (a moving object the mask missed), is solved again
@@ -191,3 +217,4 @@ class TrackerConfig:
     reloc: RelocConfig = field(default_factory=RelocConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     pose_guard: PoseGuardConfig = field(default_factory=PoseGuardConfig)
+    culling: CullingConfig = field(default_factory=CullingConfig)

@@ -22,7 +22,7 @@ from scipy.sparse import csr_matrix
 from rgs_edge.core.geometry import se3_exp
 from rgs_edge.tracking import guards
 from rgs_edge.tracking.config import TrackerConfig
-from rgs_edge.tracking.local_map import KeyframeData, MapPoints
+from rgs_edge.tracking.local_map import KeyframeData, MapPoints, alive_indices
 from rgs_edge.tracking.pose_opt import Observations, _jacobian, _residuals
 
 log = logging.getLogger(__name__)
@@ -190,7 +190,10 @@ class LocalBAResult:
 def build_local_ba(kfs: list[KeyframeData], points: MapPoints, K: np.ndarray, cfg: TrackerConfig) -> LocalBAJob | None:
     """The window problem of the newest keyframes (None: nothing to optimise)."""
     cb = cfg.local_ba
-    win = list(range(max(0, len(kfs) - cb.window_kfs), len(kfs)))
+    alive = alive_indices(kfs).tolist()  # culled keyframes are neither optimised nor fixed
+    win = alive[-cb.window_kfs:]
+    if not win:
+        return None
     local_ids = np.unique(np.concatenate([kfs[i].point_ids for i in win]))
     local_ids = local_ids[local_ids >= 0]
     local_ids = local_ids[points.good[local_ids]]
@@ -199,7 +202,7 @@ def build_local_ba(kfs: list[KeyframeData], points: MapPoints, K: np.ndarray, cf
     is_local = np.zeros(points.n, bool)  # one lookup table instead of an isin per keyframe
     is_local[local_ids] = True
     fixed: list[int] = []
-    for i in range(win[0] - 1, -1, -1):
+    for i in reversed(alive[: len(alive) - len(win)]):
         if len(fixed) >= cb.max_fixed_kfs:
             break
         pid = kfs[i].point_ids
@@ -275,6 +278,8 @@ def apply_local_ba(job: LocalBAJob, res: LocalBAResult, kfs: list[KeyframeData],
     n_erased = 0
     for o in bad:  # erase outlier observations (few)
         kf = kfs[job.cams[job.prob.cam[o]]]
+        if kf.culled:  # culled while the job was solved on the worker: nothing to erase
+            continue
         if kf.point_ids[job.kp[o]] == job.pid[o]:
             kf.point_ids[job.kp[o]] = -1
             points.n_kf_obs[job.pid[o]] -= 1

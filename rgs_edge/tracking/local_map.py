@@ -66,10 +66,54 @@ class KeyframeData:
     feats: Features
     point_ids: np.ndarray  # (N,) per keypoint: observed map point id, -1 = none
     tracked_ids: np.ndarray  # point ids tracked (inliers) when it became a keyframe: N_k's set
+    # culled as redundant (kf_culling.py): features and observations are freed, the entry stays
+    # so kf indices (points' ref_kf, loop edges, jobs in flight) keep their meaning
+    culled: bool = False
 
     @property
     def T_wc(self) -> np.ndarray:
         return invert_T(self.T_cw)
+
+    def release(self) -> None:
+        """Mark culled and free what a culled keyframe no longer needs (its features and
+        observations: the bulk of a keyframe's memory)."""
+        self.culled = True
+        empty = np.zeros(0, np.int64)
+        self.feats = Features(np.zeros((0, 2)), empty, np.zeros(0, np.float32), np.zeros((0, 32), np.uint8),
+                              np.zeros(0))
+        self.point_ids = empty
+        self.tracked_ids = empty.copy()
+
+
+def alive_indices(kfs: list[KeyframeData]) -> np.ndarray:
+    """(A,) int64 indices of the keyframes not culled, oldest first."""
+    return np.array([i for i, kf in enumerate(kfs) if not kf.culled], np.int64)
+
+
+def compact_points(pts: MapPoints, kfs: list[KeyframeData], min_capacity: int = 4096) -> np.ndarray:
+    """Drop bad points from the table and renumber the good ones 0..G-1 in order (the table's
+    memory is given back); keyframes' observations of bad points become -1. Returns the remap
+    (old id -> new id, -1 = dropped), shape (old n,), for the caller's other id holders."""
+    n = pts.n
+    keep = pts.good[:n].copy()
+    remap = np.full(n, -1, np.int64)
+    remap[keep] = np.arange(int(keep.sum()))
+    g = int(keep.sum())
+    cap = max(min_capacity, 2 * g)
+    for name in MapPoints._FIELDS:
+        old = getattr(pts, name)
+        arr = np.zeros((cap,) + old.shape[1:], old.dtype)
+        arr[:g] = old[:n][keep]
+        setattr(pts, name, arr)
+    pts.n = g
+    for kf in kfs:
+        if kf.culled:
+            continue
+        obs = kf.point_ids >= 0
+        kf.point_ids[obs] = remap[kf.point_ids[obs]]
+        t = remap[kf.tracked_ids]
+        kf.tracked_ids = t[t >= 0]
+    return remap
 
 
 def cull_points(pts: MapPoints, current_kf: int, cfg: LocalMapConfig) -> int:

@@ -16,7 +16,7 @@ import numpy as np
 from rgs_edge.core.geometry import invert_T, rotation_angle_deg
 from rgs_edge.tracking import guards
 from rgs_edge.tracking.config import TrackerConfig
-from rgs_edge.tracking.local_map import KeyframeData, MapPoints
+from rgs_edge.tracking.local_map import KeyframeData, MapPoints, alive_indices
 from rgs_edge.tracking.matching import match_bruteforce
 from rgs_edge.tracking.pose_graph import Edge, optimize_pose_graph
 from rgs_edge.tracking.relocalization import pose_from_keyframe
@@ -24,9 +24,12 @@ from rgs_edge.tracking.relocalization import pose_from_keyframe
 log = logging.getLogger(__name__)
 
 
-def loop_candidates(n_kfs: int, new_kf: int, min_gap: int, cap: int) -> np.ndarray:
-    """Indices of keyframes old enough to close a loop with new_kf, evenly subsampled to cap."""
-    old = np.arange(0, max(0, new_kf - min_gap + 1))
+def loop_candidates(alive: np.ndarray | int, new_kf: int, min_gap: int, cap: int) -> np.ndarray:
+    """Indices of keyframes old enough to close a loop with new_kf, evenly subsampled to cap.
+    alive: (A,) indices of the keyframes not culled (the loop database), or a keyframe count
+    (all of them)."""
+    alive = np.arange(alive) if np.isscalar(alive) else np.asarray(alive, np.int64)
+    old = alive[alive <= new_kf - min_gap]
     if old.size > cap:
         old = old[np.linspace(0, old.size - 1, cap).round().astype(int)]
     return old
@@ -71,16 +74,20 @@ class LoopCloser:
 
     def __init__(self, cfg: TrackerConfig):
         self.cfg = cfg
-        self.loop_edges: list[Edge] = []
+        self.loop_edges: list[Edge] = []  # kf indices (i, j); those keyframes are never culled
         self.n_rejected = 0
         self.last_rejection: str | None = None
+
+    def pinned(self) -> set[int]:
+        """Keyframe indices in an accepted loop edge: culling keeps them (the edge needs both)."""
+        return {k for e in self.loop_edges for k in (e.i, e.j)}
 
     def score_job(self, kfs: list[KeyframeData]) -> LoopScoreJob | None:
         """The scoring job of the newest keyframe, or None when it is not checked (too few old
         keyframes, or not one of every loop.every_n_kfs)."""
         cl = self.cfg.loop
         new = kfs[-1]
-        cands = loop_candidates(len(kfs), new.kf_id, cl.min_kf_gap, cl.max_candidates)
+        cands = loop_candidates(alive_indices(kfs), new.kf_id, cl.min_kf_gap, cl.max_candidates)
         if cands.size == 0 or new.kf_id % cl.every_n_kfs != 0:
             return None
         return LoopScoreJob(len(kfs) - 1, cands, new.feats.desc, tuple(kfs[c].feats.desc for c in cands),
@@ -120,15 +127,24 @@ class LoopCloser:
         dT = T_cw_loop @ new.T_wc
         if np.linalg.norm(dT[:3, 3]) < self.cfg.loop.min_correction_m and rotation_angle_deg(dT[:3, :3]) < 0.5:
             return False
-        why = guards.rigid_problem(np.stack([kf.T_cw for kf in kfs]), "keyframe poses")
+        # the graph holds the keyframes not culled (culling never removes one in a loop edge,
+        # and the chain edges re-link over the gaps a culled keyframe leaves)
+        alive = alive_indices(kfs)
+        node = np.full(len(kfs), -1, np.int64)
+        node[alive] = np.arange(alive.size)
+        why = guards.rigid_problem(np.stack([kfs[i].T_cw for i in alive]), "keyframe poses")
         if why is not None:
             return self._reject(kf_idx, best, why)
-        T_wc_old = np.stack([kf.T_wc for kf in kfs])
-        edges = [Edge(i, i + 1, kfs[i].T_cw @ T_wc_old[i + 1]) for i in range(len(kfs) - 1)]
+        T_wc_all = np.stack([kf.T_wc for kf in kfs])
+        T_wc_old = T_wc_all[alive]
+        edges = [Edge(a, a + 1, kfs[alive[a]].T_cw @ T_wc_old[a + 1]) for a in range(alive.size - 1)]
         loop_edge = Edge(best, kf_idx, kfs[best].T_cw @ invert_T(T_cw_loop))
-        all_edges = edges + self.loop_edges + [loop_edge]
+        loops = self.loop_edges + [loop_edge]
+        if (node[[e.i for e in loops]] < 0).any() or (node[[e.j for e in loops]] < 0).any():
+            return self._reject(kf_idx, best, "a loop edge names a culled keyframe")
+        all_edges = edges + [Edge(int(node[e.i]), int(node[e.j]), e.T_i_j, e.weight) for e in loops]
         why = guards.edges_problem(
-            len(kfs), np.array([e.i for e in all_edges]), np.array([e.j for e in all_edges]),
+            alive.size, np.array([e.i for e in all_edges]), np.array([e.j for e in all_edges]),
             np.stack([e.T_i_j for e in all_edges]), np.array([e.weight for e in all_edges]))
         if why is not None:
             return self._reject(kf_idx, best, why)
@@ -137,13 +153,15 @@ class LoopCloser:
         except (ValueError, np.linalg.LinAlgError) as e:  # scipy refuses non-finite residuals
             return self._reject(kf_idx, best, f"pose graph solver: {type(e).__name__}: {e}")
         why = guards.rigid_problem(T_wc_new, "optimised keyframe poses") or self._inconsistent(
-            T_wc_old, T_wc_new, loop_edge)
+            T_wc_old, T_wc_new, all_edges[-1])
         if why is not None:
             return self._reject(kf_idx, best, why)
         self.loop_edges.append(loop_edge)
-        for kf, T in zip(kfs, T_wc_new):
-            kf.T_cw = invert_T(T)
-        correct_points(points, T_wc_old, T_wc_new)
+        for i, T in zip(alive, T_wc_new):
+            kfs[i].T_cw = invert_T(T)
+        T_wc_all_new = T_wc_all.copy()
+        T_wc_all_new[alive] = T_wc_new
+        correct_points(points, T_wc_all, T_wc_all_new)
         log.info("loop closed: kf %d <-> kf %d, correction %.3f m", new.kf_id, best, float(np.linalg.norm(dT[:3, 3])))
         return True
 

@@ -3,7 +3,8 @@
 Per frame: ORB (dynamic pixels dropped) -> constant-velocity prediction -> projection-guided
 matching against the local map -> PnP-RANSAC -> robust (Huber) refinement -> (optionally,
 pose.second_pass) a second matching pass at the refined pose -> keyframe rule. At a keyframe: new map points from depth, point
-culling, windowed local BA, loop detection and pose-graph correction. Lost: relocalisation.
+culling, windowed local BA, keyframe culling (kf_culling.py), loop detection and pose-graph
+correction. Lost: relocalisation.
 
 Thread ownership: every field is owned by the single thread that calls track() (and
 final_trajectory / keyframe_poses / reset / close, which must come from that thread too).
@@ -34,8 +35,9 @@ from rgs_edge.tracking.features import Features, OrbExtractor, keyframe_keypoint
 from rgs_edge.tracking.keyframe_policy import KeyframeStats, need_keyframe
 from rgs_edge.tracking.local_ba import (LocalBAJob, apply_local_ba, build_local_ba, job_problem, result_problem,
                                         run_local_ba)
-from rgs_edge.tracking.local_map import (KeyframeData, MapPoints, create_points, cull_points,
-                                         fuse_by_projection, merge_points, new_point_candidates,
+from rgs_edge.tracking.kf_culling import PooledObservations, redundant_keyframes
+from rgs_edge.tracking.local_map import (KeyframeData, MapPoints, alive_indices, compact_points, create_points,
+                                         cull_points, fuse_by_projection, merge_points, new_point_candidates,
                                          select_local_kfs)
 from rgs_edge.tracking.local_mapping import LocalBAWorker
 from rgs_edge.tracking.loop_closing import LoopCloser
@@ -77,6 +79,9 @@ class OrbTracker:
         self.points = MapPoints()
         self.kfs: list[KeyframeData] = []
         self._frames: list[tuple[int, float, int, np.ndarray]] = []  # (frame_id, t, kf_idx, T_ref_c)
+        self._frames_of_kf: dict[int, list[int]] = {}  # kf idx -> positions in _frames anchored on it
+        self.n_kfs_culled = 0  # keyframes removed as redundant (kf_culling.py)
+        self.n_points_compacted = 0  # times the point table was compacted
         self._T_cw_last: np.ndarray | None = None
         self._velocity: np.ndarray | None = None  # T_cw(t) @ T_cw(t-1)^-1
         self._ref_kf = -1  # index into kfs of the reference keyframe (the newest)
@@ -107,21 +112,23 @@ class OrbTracker:
 
     def counts(self) -> dict[str, int]:
         """Counters of the tracker's map upkeep for run.json (tracker thread)."""
-        return {"keyframes": len(self.kfs), "loop_closures": self.n_loops,
+        return {"keyframes": len(self.kfs) - self.n_kfs_culled, "keyframes_culled": self.n_kfs_culled,
+                "map_points": int(self.points.good[: self.points.n].sum()), "loop_closures": self.n_loops,
                 "loop_closures_rejected": self._loop.n_rejected, "loop_checks": self.n_loop_checks,
                 "ba_applied": self.n_ba_applied, "ba_dropped": self.n_ba_dropped, "ba_rejected": self.n_ba_rejected,
                 "poses_rejected": self.n_pose_rejected, "pose_guard_rejections": self.n_pose_guard,
                 "relocalisations": self.n_relocalisations}
 
     def keyframe_poses(self) -> list[tuple[int, float, Pose]]:
-        """(frame_id, t_sensor_s, refined pose) of every keyframe (after any BA in flight)."""
+        """(frame_id, t_sensor_s, refined pose) of every keyframe not culled (after any BA in flight)."""
         self.flush()
-        return [(kf.frame_id, kf.t_sensor_s, Pose(kf.T_wc)) for kf in self.kfs]
+        return [(kf.frame_id, kf.t_sensor_s, Pose(kf.T_wc)) for kf in self.kfs if not kf.culled]
 
     def final_trajectory(self) -> list[tuple[int, float, Pose]]:
         """Every tracked frame's pose after local BA and loop correction (each frame was stored
-        relative to its reference keyframe, as ORB-SLAM does, and follows that keyframe's fixes).
-        Waits for the local BA in flight first."""
+        relative to its reference keyframe, as ORB-SLAM does, and follows that keyframe's fixes;
+        a culled keyframe's frames were re-anchored on its parent). Waits for the local BA in
+        flight first."""
         self.flush()
         return [(fid, t, Pose(self.kfs[k].T_wc @ T_ref_c)) for fid, t, k, T_ref_c in self._frames]
 
@@ -168,23 +175,30 @@ class OrbTracker:
         return TrackResult(frame.frame_id, frame.t_sensor_s, TrackState.OK, Pose(invert_T(T_cw)), len(feats),
                            0, 0, True, kf.kf_id, keyframe_keypoints(feats))
 
-    def _kf_geometry(self) -> tuple[np.ndarray, np.ndarray]:
-        """Keyframe centres (K,3) and optical axes (K,3) in world, cached per map epoch (poses
-        change only with the map: per frame this was K matrix inversions)."""
+    def _kf_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Indices (A,) of the keyframes not culled, their centres (A,3) and optical axes (A,3)
+        in world, cached per map epoch (poses change only with the map: per frame this was K
+        matrix inversions)."""
         if self._kf_geom_cache is None or self._kf_geom_cache[0] != self._map_epoch:
-            T_cw = np.stack([kf.T_cw for kf in self.kfs])
+            alive = alive_indices(self.kfs)
+            T_cw = np.stack([self.kfs[i].T_cw for i in alive])
             R_cw, t_cw = T_cw[:, :3, :3], T_cw[:, :3, 3]
             centres = -np.einsum("kji,kj->ki", R_cw, t_cw)  # c_w = -R_cw^T t_cw
             axes = R_cw[:, 2, :]  # optical axis in world = row 3 of R_cw
-            self._kf_geom_cache = (self._map_epoch, centres, axes)
-        return self._kf_geom_cache[1], self._kf_geom_cache[2]
+            self._kf_geom_cache = (self._map_epoch, alive, centres, axes)
+        return self._kf_geom_cache[1], self._kf_geom_cache[2], self._kf_geom_cache[3]
+
+    def _local_kfs(self, T_cw: np.ndarray, covis_ids: np.ndarray) -> np.ndarray:
+        """kf indices of the local keyframes at T_cw (select_local_kfs over those not culled);
+        covisibility counts from the reference keyframes of the point ids covis_ids."""
+        T_wc = invert_T(T_cw)
+        alive, centres, axes = self._kf_geometry()
+        covis = np.bincount(self.points.ref_kf[covis_ids], minlength=len(self.kfs))[: len(self.kfs)]
+        return alive[select_local_kfs(centres, axes, covis[alive], T_wc[:3, 3], T_cw[2, :3], self.cfg.local_map)]
 
     def _local_points(self, T_cw: np.ndarray) -> np.ndarray:
         """Ids of good map points observed by the local keyframes (see select_local_kfs)."""
-        T_wc = invert_T(T_cw)
-        centres, axes = self._kf_geometry()
-        covis = np.bincount(self.points.ref_kf[self._last_matched_ids], minlength=len(self.kfs))[: len(self.kfs)]
-        local = select_local_kfs(centres, axes, covis, T_wc[:3, 3], T_cw[2, :3], self.cfg.local_map)
+        local = self._local_kfs(T_cw, self._last_matched_ids)
         key = (self._map_epoch, local.tobytes())
         if self._local_cache is not None and self._local_cache[0] == key:
             return self._local_cache[1]  # same keyframes, unchanged map: the union is too
@@ -341,7 +355,7 @@ class OrbTracker:
 
     def _reloc_candidates(self) -> list[KeyframeData]:
         """Newest keyframes first: after a short loss the camera is most likely near them."""
-        return self.kfs[::-1][: self.cfg.reloc.max_candidates]
+        return [kf for kf in self.kfs[::-1] if not kf.culled][: self.cfg.reloc.max_candidates]
 
     def _declare_lost(self, frame: Frame, feats: Features) -> TrackResult:
         log.info("frame %d: tracking lost", frame.frame_id)
@@ -455,6 +469,9 @@ class OrbTracker:
             else:
                 self._ba_pending = True  # the newest window is due; submitted now or when the worker frees
                 self._submit_ba()
+        if self.cfg.culling.enabled:
+            with span("tracker.kf_culling"):
+                self._cull_keyframes(kf)
         if self.cfg.loop.enabled:
             if self._ba_worker is None:
                 with span("tracker.loop"):
@@ -465,8 +482,73 @@ class OrbTracker:
                 if job is not None:
                     self._loop_pending = job  # a newer keyframe's check replaces one not yet started
                     self._submit_ba()
+        self._maybe_compact_points()
         self._map_epoch += 1  # culling, BA and loops changed points and poses: caches are stale
         return kf.T_cw.copy()
+
+    # ------------------------------------------------------------------ keyframe culling
+    def _cull_keyframes(self, new: KeyframeData) -> None:
+        """Remove the local keyframes of `new` that are redundant (kf_culling.py). Never the
+        first keyframe, the newest min_age_kfs ones, or one in an accepted loop edge."""
+        cc = self.cfg.culling
+        seen = new.point_ids[new.point_ids >= 0]
+        pool = self._local_kfs(new.T_cw, seen[self.points.good[seen]])
+        pool = np.union1d(pool, [new.kf_id])
+        pinned = self._loop.pinned()
+        cands = [int(i) for i in pool
+                 if i != 0 and i not in pinned and self.kfs[i].kf_id <= new.kf_id - cc.min_age_kfs]
+        if not cands:
+            return
+        cols = {k: [] for k in ("kf", "pid", "octave", "has_depth")}
+        for i in pool:
+            kf = self.kfs[i]
+            kp = np.flatnonzero(kf.point_ids >= 0)
+            kp = kp[self.points.good[kf.point_ids[kp]]]
+            for name, val in (("kf", np.full(kp.size, i, np.int64)), ("pid", kf.point_ids[kp]),
+                              ("octave", kf.feats.octave[kp].astype(np.int64)), ("has_depth", kf.feats.depth_m[kp] > 0)):
+                cols[name].append(val)
+        obs = PooledObservations(*(np.concatenate(cols[n]) for n in ("kf", "pid", "octave", "has_depth")))
+        for c, parent in redundant_keyframes(obs, np.array(cands, np.int64), cc):
+            self._remove_keyframe(c, parent)
+
+    def _remove_keyframe(self, c: int, parent: int) -> None:
+        """Cull keyframe c: its frames are re-anchored on `parent` (their world poses unchanged),
+        its points lose its observation (those left with too few are culled) and take `parent`
+        as reference keyframe if c was theirs; its features are freed (KeyframeData.release)."""
+        kf, par = self.kfs[c], self.kfs[parent]
+        pts = self.points
+        pid = np.unique(kf.point_ids[kf.point_ids >= 0])
+        pts.n_kf_obs[pid] -= 1
+        pts.good[pid[pts.n_kf_obs[pid] < self.cfg.culling.min_point_kfs]] = False
+        refs = np.flatnonzero(pts.ref_kf[: pts.n] == c)
+        pts.ref_kf[refs] = parent
+        T_p_c = par.T_cw @ kf.T_wc  # re-anchoring: T_parent_frame = T_parent_c . T_c_frame
+        moved = self._frames_of_kf.pop(c, [])
+        for pos in moved:
+            fid, t, _, T_ref_f = self._frames[pos]
+            self._frames[pos] = (fid, t, parent, T_p_c @ T_ref_f)
+        self._frames_of_kf.setdefault(parent, []).extend(moved)
+        kf.release()
+        self.n_kfs_culled += 1
+        self._map_epoch += 1
+        log.debug("keyframe %d culled (redundant; %d frames re-anchored on keyframe %d)", c, len(moved), parent)
+
+    def _maybe_compact_points(self) -> None:
+        """Compact the point table once bad rows outnumber good ones (and compact_min_bad):
+        ids are renumbered, so never while a local BA job (which holds point ids) is out."""
+        pts = self.points
+        n_good = int(pts.good[: pts.n].sum())
+        n_bad = pts.n - n_good
+        if n_bad <= max(self.cfg.culling.compact_min_bad, n_good):
+            return
+        if self._ba_worker is not None and self._ba_worker.busy:
+            return  # the next keyframe tries again
+        remap = compact_points(pts, self.kfs)
+        m = remap[self._last_matched_ids]
+        self._last_matched_ids = m[m >= 0]
+        self._local_cache = None
+        self.n_points_compacted += 1
+        self._map_epoch += 1
 
     # ------------------------------------------------------------------ local BA thread hand-off
     def _submit_ba(self) -> None:
@@ -527,4 +609,5 @@ class OrbTracker:
             self._velocity = T_cw @ invert_T(self._T_cw_last)
         self._T_cw_last = T_cw.copy()
         ref = self.kfs[self._ref_kf]
+        self._frames_of_kf.setdefault(self._ref_kf, []).append(len(self._frames))
         self._frames.append((frame.frame_id, frame.t_sensor_s, self._ref_kf, ref.T_cw @ invert_T(T_cw)))

@@ -48,3 +48,24 @@ def test_select_local_kfs():
     covis = np.array([0, 0, 7, 0, 0, 0])
     sel = select_local_kfs(centres, axes, covis, np.array([0.1, 0, 0]), np.array([0, 0, 1.0]), cfg)
     assert sel.tolist() == [0, 2, 4, 5]  # recent 4,5; covisible 2; near 0 (3 looks away)
+
+
+def test_compact_points_drops_bad_rows_and_renumbers_observations():
+    from rgs_edge.tracking.features import Features
+    from rgs_edge.tracking.local_map import KeyframeData, compact_points
+
+    pts = MapPoints(4)
+    pts.add(np.arange(15.0).reshape(5, 3), np.arange(5)[:, None].repeat(32, 1).astype(np.uint8), 0, np.ones(5),
+            np.zeros(5, int))
+    pts.good[[1, 3]] = False
+    f = Features(np.zeros((4, 2)), np.zeros(4, int), np.zeros(4, np.float32), np.zeros((4, 32), np.uint8), np.ones(4))
+    kf = KeyframeData(0, 0, 0.0, np.eye(4), f, np.array([0, 1, -1, 4]), np.array([1, 2, 4]))
+    gone = KeyframeData(1, 5, 0.1, np.eye(4), f, np.zeros(0, np.int64), np.zeros(0, np.int64), culled=True)
+    remap = compact_points(pts, [kf, gone])
+    assert remap.tolist() == [0, -1, 1, -1, 2]
+    assert pts.n == 3 and pts.good[:3].all()
+    assert np.array_equal(pts.p_w[:3], [[0, 1, 2], [6, 7, 8], [12, 13, 14]])
+    assert pts.desc[:3, 0].tolist() == [0, 2, 4]
+    assert kf.point_ids.tolist() == [0, -1, -1, 2] and kf.tracked_ids.tolist() == [1, 2]
+    new = pts.add(np.zeros((1, 3)), np.zeros((1, 32), np.uint8), 0, np.ones(1), np.zeros(1, int))
+    assert new.tolist() == [3]

@@ -126,3 +126,28 @@ def test_loop_close_rejects_and_leaves_the_map(monkeypatch, case):
     assert lc.n_rejected == 1 and lc.loop_edges == [] and lc.last_rejection
     after = _snapshot(kfs, pts)
     assert np.array_equal(before[0], after[0], equal_nan=True) and np.array_equal(before[1], after[1])
+
+
+# -- keyframe culling: the loop database and the pose graph hold the keyframes not culled -----
+def test_loop_candidates_skip_culled_keyframes():
+    alive = np.array([0, 3, 4, 10, 40, 41, 70])
+    c = loop_candidates(alive, 71, 30, 10)
+    assert c.tolist() == [0, 3, 4, 10, 40, 41]
+
+
+def test_loop_close_over_a_chain_with_a_culled_keyframe():
+    from rgs_edge.tracking.loop_closing import LoopCloser
+
+    cfg, kfs, pts = _chain()
+    kfs[2].culled = True  # its pose is not a node any more: the chain edge 1 -> 3 re-links the gap
+    T_cw_2 = kfs[2].T_cw.copy()
+    lc = LoopCloser(cfg)
+    T_wc_loop = kfs[5].T_wc @ make_T(np.eye(3), [0.05, 0, 0])
+    assert lc.close(kfs, pts, 5, 0, invert_T(T_wc_loop))
+    assert np.linalg.norm(kfs[5].T_wc[:3, 3] - T_wc_loop[:3, 3]) < 0.03
+    assert np.array_equal(kfs[2].T_cw, T_cw_2)
+    assert lc.pinned() == {0, 5}
+    # a loop edge naming a culled keyframe is refused, never solved
+    kfs[5].culled = True
+    assert not lc.close(kfs, pts, 4, 0, invert_T(kfs[4].T_wc @ make_T(np.eye(3), [0.05, 0, 0])))
+    assert "culled" in lc.last_rejection

@@ -1,8 +1,8 @@
 """`rgs-edge bench soak`: 10,000 frames (default) through the real stages, RSS growth and throughput.
 
 A short generated sequence (small frames) replayed back and forth (continuous motion, fresh frame
-ids and timestamps); prints the RSS after warm-up, its growth to the end, the tracker's loop
-closures made and refused by its guards, and the throughput figures (throughput against 1/max(stage service time) and the sequential bound).
+ids and timestamps); prints the RSS after warm-up, its growth to the end, the tracker's keyframes kept and culled,
+its loop closures made and refused by its guards, and the throughput figures (throughput against 1/max(stage service time) and the sequential bound).
 `--frames 50000` is the long soak (mapping off: the cpu profile's default; elsewhere add
 --set mapper.enabled=false).
 """
@@ -24,8 +24,8 @@ SOAK_FRAMES = 10_000
 WARMUP_FRACTION = 0.1
 # The replayed sequence: 60 small frames (the soak's length is its own frame count).
 DEFAULT_SEQUENCE = Generated("static", frames=60, seed=0, width=160, height=120)
-TRACKER_COUNTS = ("keyframes", "loop_closures", "loop_closures_rejected", "ba_applied", "ba_rejected",
-                  "poses_rejected")
+TRACKER_COUNTS = ("keyframes", "keyframes_culled", "map_points", "loop_closures", "loop_closures_rejected",
+                  "ba_applied", "ba_rejected", "poses_rejected")
 # Applied before the user's --set: RSS samples twice a second over a long run.
 DEFAULT_SETS = ["profiling.sample_period_s=0.5"]
 
@@ -177,7 +177,8 @@ def format_soak(res: SoakBench) -> str:
         f"RSS max after warm-up      {f(r['rss_max_after_warmup_mb'])} MB",
         f"RSS at the end             {f(r['rss_end_mb'])} MB",
         f"growth after warm-up       {f(r['growth_after_warmup_mb'])} MB  (target < 50 MB)",
-        f"keyframes                  {t.get('keyframes')}",
+        f"keyframes                  {t.get('keyframes')} kept, {t.get('keyframes_culled')} culled as redundant; "
+        f"{t.get('map_points')} map points",
         f"loop closures              {t.get('loop_closures')} made, {t.get('loop_closures_rejected')} rejected",
         f"local BA                   {t.get('ba_applied')} applied, {t.get('ba_rejected')} rejected; "
         f"{t.get('poses_rejected')} frame poses rejected",

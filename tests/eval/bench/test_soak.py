@@ -21,6 +21,7 @@ def test_bench_soak_replays_the_golden_frame_count(golden_root, cpu_cfg, tmp_pat
     assert res.report["frames"]["processed"] == GOLDEN_FRAMES
     saved = json.loads((tmp_path / "soak.json").read_text())
     assert saved["frames"] == GOLDEN_FRAMES and "growth_after_warmup_mb" in saved
+    assert saved["keyframes"] >= 1 and saved["keyframes_culled"] >= 0  # the tracker's counts reach soak.json
     assert "soak: 90 frames" in format_soak(res)
 
 
