@@ -10,9 +10,11 @@ so it replays and scores.
 <ts> is the frame's t_sensor_s as "%.6f" (for live sources the capture time on the host's
 monotonic clock), which is also what `Frame.name` of the replayed sequence will be.
 
-Crash safety: each image is written to a hidden temporary file and renamed into place before its
-line is appended (and flushed) to rgb.txt/depth.txt, so a recording cut short by kill -9 or a
-power loss lists only complete images and replays as it is.
+Crash safety: every file goes through io/atomic.py. Each image is written to a temporary file,
+fsync'ed and renamed into place before its line is appended (one write(2), AppendFile) to
+rgb.txt/depth.txt, so a recording cut short by kill -9 or a power loss lists only complete images
+and replays as it is; a full disk stops it with an OutputError naming the file, and the lists keep
+every complete line.
 
 `--format mcap` writes OUT as a ROS 2 bag directory (metadata.yaml + OUT.mcap) with realsense-ros
 topic names (colour rgb8, aligned depth 16UC1 millimetres, CameraInfo), replayed with
@@ -22,9 +24,7 @@ reindexed (`ros2 bag reindex`) before it replays.
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -36,7 +36,8 @@ from rgs_edge.core.clock import now_ns
 from rgs_edge.core.types import Frame, Intrinsics
 from rgs_edge.errors import EndOfStream, SourceError
 from rgs_edge.io.calibration import CALIBRATION_FILE, TUM_DEPTH_SCALE, write_calibration_yaml
-from rgs_edge.io.images import write_depth_png
+from rgs_edge.io.atomic import AppendFile, atomic_write_json
+from rgs_edge.io.images import write_depth_png, write_png
 from rgs_edge.sources.base import Source
 
 log = logging.getLogger(__name__)
@@ -62,16 +63,12 @@ def frame_stamp(frame: Frame) -> str:
     return f"{frame.t_sensor_s:.6f}"
 
 
-def _write_png_atomic(path: Path, write) -> None:
-    tmp = path.with_name(f".tmp-{path.name}")  # same dir: rename is atomic; ".png" kept for cv2
-    write(tmp)
-    os.replace(tmp, path)
+_FAST_PNG = 1  # PNG compression level: recording runs at sensor rate
 
 
 def write_rgb_png(path: Path, rgb) -> None:
-    """(H,W,3) uint8 RGB -> 8-bit PNG (fast compression: recording runs at sensor rate)."""
-    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-        raise SourceError(f"{path}: cannot write colour PNG")
+    """(H,W,3) uint8 RGB -> 8-bit PNG, atomically (io/images.write_png)."""
+    write_png(path, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), _FAST_PNG)
 
 
 class Recorder(Protocol):
@@ -132,8 +129,8 @@ class TumRecorder:
         self.depth_scale = depth_scale
         write_calibration_yaml(self.out_dir / CALIBRATION_FILE, intrinsics, depth_scale)
         name = self.out_dir.name
-        self._rgb_txt = open(self.out_dir / "rgb.txt", "w", encoding="utf-8")
-        self._depth_txt = open(self.out_dir / "depth.txt", "w", encoding="utf-8")
+        self._rgb_txt = AppendFile(self.out_dir / "rgb.txt")
+        self._depth_txt = AppendFile(self.out_dir / "depth.txt")
         self._rgb_txt.write(RGB_HEADER.format(name=name))
         self._depth_txt.write(DEPTH_HEADER.format(name=name))
         self._last_t: float | None = None
@@ -148,22 +145,18 @@ class TumRecorder:
             raise SourceError(f"frame {frame.frame_id}: size {frame.intrinsics.width}x{frame.intrinsics.height} "
                               f"differs from the recording's {self.intrinsics.width}x{self.intrinsics.height}")
         rgb_rel, depth_rel = f"rgb/{stamp}.png", f"depth/{stamp}.png"
-        _write_png_atomic(self.out_dir / rgb_rel, lambda p: write_rgb_png(p, frame.rgb))
-        _write_png_atomic(self.out_dir / depth_rel, lambda p: write_depth_png(p, frame.depth_m, self.depth_scale))
+        write_rgb_png(self.out_dir / rgb_rel, frame.rgb)
+        write_depth_png(self.out_dir / depth_rel, frame.depth_m, self.depth_scale, _FAST_PNG)
         # Index lines only after both images are in place: the listing never names a partial file.
         self._depth_txt.write(f"{stamp} {depth_rel}\n")
-        self._depth_txt.flush()
         self._rgb_txt.write(f"{stamp} {rgb_rel}\n")
-        self._rgb_txt.flush()
         self._last_t = float(stamp)
         self.written += 1
         return True
 
     def close(self) -> None:
         for f in (self._rgb_txt, self._depth_txt):
-            f.flush()
-            os.fsync(f.fileno())
-            f.close()
+            f.close()  # fsync'ed there
 
 
 def record(source: Source, out_dir: Path, max_frames: int | None = None,
@@ -211,7 +204,7 @@ def record(source: Source, out_dir: Path, max_frames: int | None = None,
         summary.duration_s = (now_ns() - t0) / 1e9
         summary.source_counts = dict(getattr(source, "counts", {}) or {})
         if recorder is not None and out_dir.is_dir():  # never into a directory it refused
-            (out_dir / "record.json").write_text(json.dumps(asdict(summary), indent=2, default=str))
+            atomic_write_json(out_dir / "record.json", asdict(summary), indent=2)
     log.info("recorded %d frames from %s into %s (%s)", summary.frames_written, summary.source, out_dir,
              summary.stop_reason)
     return summary

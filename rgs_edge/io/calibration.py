@@ -20,6 +20,7 @@ import yaml
 
 from rgs_edge.core.types import Intrinsics
 from rgs_edge.errors import SourceError
+from rgs_edge.io.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -131,7 +132,7 @@ def write_calibration_yaml(path: Path, intrinsics: Intrinsics, depth_scale: floa
             "cy": float(intrinsics.cy), "width": int(intrinsics.width), "height": int(intrinsics.height),
             "dist": [float(d) for d in intrinsics.dist], "depth_scale": float(depth_scale)}
     path = Path(path)
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    atomic_write_text(path, yaml.safe_dump(data, sort_keys=False))
     return path
 
 

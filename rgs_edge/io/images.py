@@ -104,9 +104,20 @@ def read_depth_png(path: Path, depth_scale: float, max_depth_m: float) -> np.nda
     return depth_raw_to_m(img, depth_scale, max_depth_m)
 
 
-def write_depth_png(path: Path, depth_m: np.ndarray, depth_scale: float) -> None:
+def write_png(path: Path, img: np.ndarray, compression: int = 3) -> Path:
+    """Encode img (as cv2 takes it: (H,W) or (H,W,3) BGR, uint8 or uint16) to PNG in memory and
+    write it through the atomic writer (io/atomic.py): the file is complete or absent, and a
+    full disk is an OutputError naming the path."""
+    from rgs_edge.io.atomic import atomic_write_bytes
+
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
+    if not ok:
+        raise SourceError(f"{path}: cannot encode {img.dtype.name} image of shape {img.shape} as PNG")
+    return atomic_write_bytes(Path(path), buf.tobytes())
+
+
+def write_depth_png(path: Path, depth_m: np.ndarray, depth_scale: float, compression: int = 3) -> Path:
     """(H,W) float metres -> 16-bit PNG at depth_scale units per metre (0 / non-finite = invalid)."""
     d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
     raw = np.clip(np.round(d * depth_scale), 0, 65535).astype(np.uint16)
-    if not cv2.imwrite(str(path), raw):
-        raise SourceError(f"{path}: cannot write depth PNG")
+    return write_png(path, raw, compression)

@@ -16,6 +16,7 @@ from pathlib import Path
 import yaml
 
 from rgs_edge.errors import ModelError
+from rgs_edge.io.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -161,5 +162,5 @@ def record_model(models_dir: Path, entry: ModelEntry) -> None:
     }
     if entry.output_range is not None:
         data["models"][entry.name]["output_range"] = list(entry.output_range)
-    path.write_text(yaml.safe_dump(data, sort_keys=False, width=100))
+    atomic_write_text(path, yaml.safe_dump(data, sort_keys=False, width=100))
     log.info("recorded model '%s' (%s) in %s", entry.name, entry.file, path)

@@ -27,6 +27,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from rgs_edge.errors import RgsEdgeError
+from rgs_edge.io.atomic import atomic_write_bytes
 from rgs_edge.io.manifest import sha256_file
 
 log = logging.getLogger(__name__)
@@ -57,15 +58,9 @@ def fsync_file(path: Path) -> None:
 
 
 def durable_write_bytes(path: Path, data: bytes) -> None:
-    """Write `data` to `path` atomically and durably (tmp + fsync + rename + fsync dir)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
+    """Write `data` to `path` atomically and durably: io/atomic.py's writer (tmp + fsync +
+    rename + fsync dir; a full disk is an OutputError naming the path)."""
+    atomic_write_bytes(Path(path), data)
 
 
 def durable_write_json(path: Path, data: dict) -> None:

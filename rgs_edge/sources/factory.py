@@ -26,6 +26,7 @@ from rgs_edge.io.masks import ExternalMasks
 from rgs_edge.io.replica import load_replica_sequence
 from rgs_edge.io.tum import load_tum_sequence
 from rgs_edge.sources.recorded import RecordedSource
+from rgs_edge.io.atomic import atomic_write_json
 
 if TYPE_CHECKING:
     from rgs_edge.config.schema import RunConfig
@@ -101,7 +102,7 @@ def ensure_synth_sequence(variant: str, n_frames: int, seed: int) -> Path:
     try:
         seq_tmp = Path(generate(variant, tmp, n_frames=n_frames, seed=seed))
         rel = seq_tmp.resolve().relative_to(tmp.resolve())
-        (tmp / _COMPLETE).write_text(json.dumps({"seq_dir": str(rel)}))
+        atomic_write_json(tmp / _COMPLETE, {"seq_dir": str(rel)}, indent=None)
     except ValueError as e:  # the generator's answer to an unknown variant or bad arguments
         shutil.rmtree(tmp, ignore_errors=True)
         raise SourceError(f"source spec 'synth:{variant}': {e}") from e

@@ -5,7 +5,9 @@ from __future__ import annotations
 import errno
 import json
 import os
+import re
 import stat
+from pathlib import Path
 
 import pytest
 
@@ -102,3 +104,41 @@ def test_durable_link_copy(tmp_path):
     src.write_text("a\n")
     dst = atomic.durable_link_copy(src, tmp_path / "trajectory_online.txt")
     assert dst.read_text() == "a\n" and src.read_text() == "a\n"
+
+
+# -- every output goes through this module: no direct writes anywhere else ----------------------
+_DIRECT_WRITES = re.compile(
+    r"\.write_text\(|\.write_bytes\(|cv2\.imwrite\(|json\.dump\(|np\.save[z]?\(|\.tofile\(|"
+    r"open\([^)]*['\"][wax]b?['\"]|os\.open\([^)]*O_WRONLY")
+# the writer itself. (Files a library writes by path - rosbags' MCAP writer, rerun's .rrd,
+# onnx.save of the contract models - are not Python writes and not caught here.)
+_ALLOWED = {"rgs_edge/io/atomic.py"}
+
+
+def test_no_output_is_written_around_the_atomic_writer():
+    root = Path(__file__).resolve().parents[2]
+    offenders = []
+    for p in sorted((root / "rgs_edge").rglob("*.py")):
+        rel = p.relative_to(root).as_posix()
+        if rel in _ALLOWED:
+            continue
+        for no, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1):
+            code = line.split("#", 1)[0]
+            if _DIRECT_WRITES.search(code):
+                offenders.append(f"{rel}:{no}: {line.strip()}")
+    assert offenders == [], "write through rgs_edge/io/atomic.py instead:\n" + "\n".join(offenders)
+
+
+def test_write_png_is_atomic_and_reports_a_full_disk(tmp_path, monkeypatch):
+    import cv2
+    import numpy as np
+
+    from rgs_edge.io.images import write_png
+
+    img = (np.arange(48 * 64 * 3) % 251).astype(np.uint8).reshape(48, 64, 3)
+    p = write_png(tmp_path / "a.png", img)
+    assert np.array_equal(cv2.imread(str(p)), img) and _leftovers(tmp_path) == []
+    monkeypatch.setattr(atomic, "_write_all", FailAt(1))
+    with pytest.raises(OutputError, match="b.png"):
+        write_png(tmp_path / "b.png", img)
+    assert not (tmp_path / "b.png").exists() and _leftovers(tmp_path) == []

@@ -122,3 +122,30 @@ def test_recording_as_mcap_replays_as_a_bag(tmp_path):
         assert np.allclose(f.depth_m, want.depth_m, atol=0.5e-3 + 1e-7)  # 16UC1: millimetres
     with pytest.raises(SourceError, match="exists"):
         record(ScriptedSource(1), out, fmt="mcap")
+
+
+@pytest.mark.parametrize("fail_at", [4, 5, 6, 7, 9, 12])
+def test_full_disk_stops_the_recording_and_keeps_what_is_complete(tmp_path, monkeypatch, fail_at):
+    """Every file of a recording goes through io/atomic.py: a disk that fills at any write
+    (fault injection at the n-th write) is an OutputError naming the file, leaves no partial
+    file, and the listing replays every frame written before."""
+    from rgs_edge.errors import OutputError
+    from rgs_edge.io import atomic
+    from tests.io.test_atomic import FailAt
+
+    out = tmp_path / "full"
+    monkeypatch.setattr(atomic, "_write_all", FailAt(fail_at))
+    with pytest.raises(OutputError, match=str(out)):
+        record(ScriptedSource(0, script=["f"] * 6), out)
+    monkeypatch.undo()
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    # 3 files before the first frame (calibration, two list headers), then 4 writes per frame
+    n_complete = (fail_at - 4) // 4
+    listed = [ln for ln in (out / "rgb.txt").read_text().splitlines() if not ln.startswith("#")]
+    assert len(listed) == n_complete
+    if n_complete == 0:
+        return
+    frames = _replay(out)
+    assert len(frames) == n_complete
+    for k, f in enumerate(frames):
+        assert np.array_equal(f.rgb, make_frame(k, 1000.0 + k / 30).rgb)

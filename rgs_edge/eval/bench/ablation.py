@@ -9,7 +9,6 @@ The detector of the removal rows is the profile's (the selfie segmenter on the C
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from rgs_edge.errors import ConfigError
 from rgs_edge.eval.bench.common import RunScore, dash, run_and_score
 from rgs_edge.eval.masks import RECALL_HEADER, fmt_recall
 from rgs_edge.eval.sequences import Generated, bench_sequence
+from rgs_edge.io.atomic import atomic_write_json
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +75,7 @@ def bench_ablation(cfg, out: Path, source: str | None = None,
                     "mapper", enabled=False)
         rows.append(("removal (ground-truth masks)", run_and_score(ext, seq, out / "gt_masks", seq / "masks_gt")))
     res = AblationBench(str(seq), rows)
-    (out / "ablation.json").write_text(json.dumps(res.to_dict(), indent=2))
+    atomic_write_json(out / "ablation.json", res.to_dict(), indent=2)
     return res
 
 

@@ -7,7 +7,6 @@ each and the recall of the masks the tracker used against the box's ground-truth
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from rgs_edge.config.loader import apply_overrides
 from rgs_edge.eval.bench.common import RunScore, run_and_score
 from rgs_edge.eval.masks import RECALL_HEADER, fmt_recall
 from rgs_edge.eval.sequences import Generated, bench_sequence
+from rgs_edge.io.atomic import atomic_write_json
 
 BENCH_SEED = 1000
 DEFAULT = Generated("box", frames=300, seed=BENCH_SEED)
@@ -60,7 +60,7 @@ def bench_box(cfg, out: Path, source: str | None = None,
     rows = [(label, run_and_score(apply_overrides(cfg, ov), seq, out / _slug(label), None))
             for label, ov in box_configs(cfg)]
     res = BoxBench(str(seq), rows)
-    (out / "box.json").write_text(json.dumps(res.to_dict(), indent=2))
+    atomic_write_json(out / "box.json", res.to_dict(), indent=2)
     return res
 
 

@@ -43,6 +43,7 @@ from rgs_edge.io.masks import read_mask_png
 from rgs_edge.io.trajectory import TumTrajectoryWriter
 from rgs_edge.mapping.mapper import GaussianMapper
 from rgs_edge.sources.factory import open_source
+from rgs_edge.io.atomic import atomic_write_json
 
 log = logging.getLogger(__name__)
 
@@ -220,7 +221,7 @@ def _result(mapper: GaussianMapper, cfg, out: Path, *, sequence: str, removal: b
     d["kf_time_s"] = mapper.kf_time_s
     d["kf_iterations"] = mapper.kf_iterations
     d["rss_per_keyframe_mb"] = rss_kf
-    (out / "bench_mapper.json").write_text(json.dumps(d, indent=2))
+    atomic_write_json(out / "bench_mapper.json", d, indent=2)
     return result
 
 

@@ -11,7 +11,6 @@ Latency is CPU wall time per call (perf_counter_ns), reported as mean / p50 / p9
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import os
 import time
@@ -31,6 +30,8 @@ from rgs_edge.perception.factory import build_detector, build_inpainter
 from rgs_edge.perception.masks import mask_iou
 from rgs_edge.perception.restoration import KeyframeRestorer
 from rgs_edge.perception.session import open_model
+from rgs_edge.io.atomic import atomic_write_json, atomic_write_text
+from rgs_edge.io.images import write_png
 
 log = logging.getLogger(__name__)
 TUM_PERSON = ("data/tum_rgbd/rgbd_dataset_freiburg3_walking_xyz", "1341846313.553992")
@@ -184,7 +185,7 @@ def bench_tum_person(shared_dir: Path, cfg: PerceptionConfig, out_png: Path | No
         panels.append(pic)
     if out_png is not None:
         Path(out_png).parent.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(out_png), cv2.cvtColor(np.hstack(panels), cv2.COLOR_RGB2BGR))
+        write_png(Path(out_png), cv2.cvtColor(np.hstack(panels), cv2.COLOR_RGB2BGR))
         out["picture"] = str(out_png)
     return out
 
@@ -292,8 +293,8 @@ def bench_perception(cfg, out: Path, source: str | None = None, gen: Generated =
                              cadences=cadences, max_frames=gen.frames,
                              shared_dir=shared if shared.is_dir() else None, out_dir=out)
     pic = res.get("tum_person", {}).get("picture")
-    (out / "perception.json").write_text(json.dumps(res, indent=1))
-    (out / "perception.md").write_text("```\n" + format_table(res) + "\n```\n"
+    atomic_write_json(out / "perception.json", res, indent=1)
+    atomic_write_text(out / "perception.md", "```\n" + format_table(res) + "\n```\n"
                                        + (f"\n![person masks on a real TUM frame]({Path(pic).name})\n" if pic else ""))
     return PerceptionBench(res, pic)
 

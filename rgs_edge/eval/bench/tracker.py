@@ -16,7 +16,6 @@ ground-truth mask) in OUT/tracker/frames_above_<FAR_CM>cm/.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from rgs_edge.eval.bench.common import RunScore, dash, run_and_score
 from rgs_edge.eval.bench.tracker_frames import FarFrame, far_frames
 from rgs_edge.eval.masks import RECALL_HEADER, fmt_recall
 from rgs_edge.eval.sequences import Generated, bench_sequence
+from rgs_edge.io.atomic import atomic_write_json
 
 BENCH_SEED = 1000
 DEFAULT = Generated("people", frames=600, seed=BENCH_SEED)
@@ -100,7 +100,7 @@ def bench_tracker(cfg, out: Path, source: str | None = None, gen: Generated = DE
     if alone:
         res.alone = {**(bench_tracker_alone([seqs["static"]], masks=False) if "static" in seqs else {}),
                      **bench_tracker_alone([dyn], masks=(dyn / "masks_gt").is_dir())}
-    (out / "accuracy.json").write_text(json.dumps(res.to_dict(), indent=2))
+    atomic_write_json(out / "accuracy.json", res.to_dict(), indent=2)
     return res
 
 

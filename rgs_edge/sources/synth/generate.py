@@ -32,6 +32,7 @@ from rgs_edge.sources.synth.render import World, pixel_rays_c, render_view, sens
 from rgs_edge.sources.synth.scenario import BASES, FAST_FPS, Scenario, parse_variant
 from rgs_edge.sources.synth.scene import furniture, room_faces
 from rgs_edge.sources.synth.textures import credits
+from rgs_edge.io.atomic import atomic_write_json, atomic_write_text
 
 log = logging.getLogger(__name__)
 
@@ -159,7 +160,7 @@ def generate(variant: str, out_dir: Path, n_frames: int = 300, seed: int = 0, wi
     params = _params(variant, n_frames, seed, width, height, cfg)
     if _prepare_dir(out_dir, params, overwrite):
         return out_dir
-    (out_dir / MARKER).write_text(json.dumps(params, indent=1) + "\n")
+    atomic_write_json(out_dir / MARKER, params, indent=1)
     for sub in ("rgb", "depth", "masks_gt"):
         (out_dir / sub).mkdir()
 
@@ -239,8 +240,8 @@ def _write_meta(out_dir: Path, params: dict, world: World, dyn_fraction: list[fl
         attribution["notes"],
         "",
     ]
-    (out_dir / "README.md").write_text("\n".join(readme))
-    (out_dir / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")  # last: marks completion
+    atomic_write_text(out_dir / "README.md", "\n".join(readme))
+    atomic_write_json(out_dir / "meta.json", meta, indent=1)  # last: marks completion
 
 
 __all__ = ["generate", "VARIANTS", "intrinsics_for", "build_world", "load_cutouts"]

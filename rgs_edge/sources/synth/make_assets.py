@@ -18,7 +18,6 @@ rows", recorded in people.json): visibly a completion, not a photo, and said so 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 from pathlib import Path
 
@@ -26,6 +25,8 @@ import cv2
 import numpy as np
 
 from rgs_edge.errors import SourceError
+from rgs_edge.io.atomic import atomic_write_json
+from rgs_edge.io.images import write_png
 
 log = logging.getLogger(__name__)
 
@@ -155,10 +156,10 @@ def main() -> None:
         rgba, meta = downscale(rgba, meta, max_h=720)
         meta["px_per_m"] = round(float(meta["px_per_m"]), 3)
         bgra = cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA)
-        cv2.imwrite(str(args.out / meta["file"]), bgra)
+        write_png(args.out / meta["file"], bgra)
         metas.append(meta)
         logging.info("wrote %s (%dx%d)", meta["file"], rgba.shape[1], rgba.shape[0])
-    (args.out / "people.json").write_text(json.dumps(metas, indent=2) + "\n")
+    atomic_write_json(args.out / "people.json", metas, indent=2)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """TUM RGB-D layout on disk: text files with TUM's headers, PNGs, calibration.yaml.
 
 Formats converted only here: RGB -> BGR for cv2, metres -> 16-bit 5000/m, wxyz -> xyzw.
+Every file goes through the atomic writer (io/atomic.py): complete or absent.
 """
 
 from __future__ import annotations
@@ -12,10 +13,11 @@ import numpy as np
 
 from rgs_edge.core.geometry import rotmat_to_quat_wxyz
 from rgs_edge.core.types import Intrinsics
-from rgs_edge.errors import SourceError
+from rgs_edge.io.atomic import atomic_write_text
+from rgs_edge.io.images import write_png
 
 DEPTH_SCALE = 5000.0  # TUM: 16-bit depth PNG units per metre
-_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1]  # fast; files stay lossless
+_PNG_COMPRESSION = 1  # fast; files stay lossless
 
 
 def ts_str(t_s: float) -> str:
@@ -24,8 +26,7 @@ def ts_str(t_s: float) -> str:
 
 
 def _imwrite(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img, _PNG):
-        raise SourceError(f"{path}: cv2.imwrite failed (disk full or not writable?)")
+    write_png(path, img, _PNG_COMPRESSION)  # atomic (io/atomic.py); a full disk: OutputError
 
 
 def write_rgb(path: Path, rgb: np.ndarray) -> None:
@@ -46,12 +47,12 @@ def write_image_list(path: Path, folder: str, bag: str, stamps: list[str]) -> No
     title = {"rgb": "color images", "depth": "depth maps"}[folder]
     lines = [f"# {title}", f"# file: '{bag}'", "# timestamp filename"]
     lines += [f"{s} {folder}/{s}.png" for s in stamps]
-    path.write_text("\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def write_associations(path: Path, rgb_stamps: list[str], depth_stamps: list[str]) -> None:
     """associate.py output, as ORB-SLAM's examples use: `rgb_ts rgb/x.png depth_ts depth/y.png`."""
-    path.write_text("".join(f"{r} rgb/{r}.png {d} depth/{d}.png\n" for r, d in zip(rgb_stamps, depth_stamps)))
+    atomic_write_text(path, "".join(f"{r} rgb/{r}.png {d} depth/{d}.png\n" for r, d in zip(rgb_stamps, depth_stamps)))
 
 
 def write_groundtruth(path: Path, bag: str, t_s: np.ndarray, T_wc: list[np.ndarray]) -> None:
@@ -64,12 +65,13 @@ def write_groundtruth(path: Path, bag: str, t_s: np.ndarray, T_wc: list[np.ndarr
         w, x, y, z = rotmat_to_quat_wxyz(T[:3, :3])  # internal wxyz -> TUM xyzw below
         tx, ty, tz = T[:3, 3]
         lines.append(f"{t:.4f} {tx:.6f} {ty:.6f} {tz:.6f} {x:.6f} {y:.6f} {z:.6f} {w:.6f}")
-    path.write_text("\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def write_calibration(path: Path, intr: Intrinsics) -> None:
     """calibration.yaml (io/calibration.py): fx fy cx cy width height dist depth_scale."""
-    path.write_text(
+    atomic_write_text(
+        path,
         f"# synthetic camera (TUM fr3-like pinhole, rectified)\n"
         f"fx: {intr.fx:.6f}\nfy: {intr.fy:.6f}\ncx: {intr.cx:.6f}\ncy: {intr.cy:.6f}\n"
         f"width: {intr.width}\nheight: {intr.height}\ndist: []\ndepth_scale: {DEPTH_SCALE:g}\n"

@@ -202,3 +202,26 @@ def test_bad_arguments(tmp_path, kwargs):
     args = dict(variant="static", n_frames=2, width=32, height=24) | kwargs
     with pytest.raises(ConfigError):
         generate(args.pop("variant"), tmp_path / "x", **args)
+
+
+@pytest.mark.parametrize("fail_at", [1, 3, 8])
+def test_full_disk_leaves_an_incomplete_sequence_that_is_regenerated(tmp_path, monkeypatch, fail_at):
+    """The generator writes every file through io/atomic.py: a full disk is an OutputError
+    naming the file, no partial file stays, meta.json (the completion mark) is absent, and the
+    next run regenerates the sequence."""
+    from rgs_edge.errors import OutputError
+    from rgs_edge.io import atomic
+    from tests.io.test_atomic import FailAt
+
+    seq = tmp_path / "s"
+    monkeypatch.setattr(atomic, "_write_all", FailAt(fail_at))
+    with pytest.raises(OutputError, match=str(seq)):
+        generate("static", seq, n_frames=3, width=32, height=24)
+    monkeypatch.undo()
+    assert not (seq / "meta.json").exists()
+    assert not [p for p in seq.rglob("*") if p.name.endswith(".tmp")]
+    generate("static", seq, n_frames=3, width=32, height=24)
+    ref = generate("static", tmp_path / "ref", n_frames=3, width=32, height=24)
+    for p in sorted(ref.rglob("*")):
+        if p.is_file():
+            assert filecmp.cmp(p, seq / p.relative_to(ref), shallow=False), p
