@@ -60,16 +60,23 @@ mapper:
     # Depth-grid spacing in mapping pixels: 4 at 320x240 seeds as densely per degree of view as
     # the default 2 does at 160x120, so a keyframe does not take most of the Gaussian cap.
     stride: 4
+    cell_colour: true
   budget:
-    # Iteration-based here: each keyframe gets exactly its iterations before the next one is
-    # taken (offline, the tracker waits for the capped keyframe queue), so a run's map does not
-    # depend on how loaded the shared CPU is; time_s only caps a keyframe. A time budget gives a
-    # keyframe as many iterations as the load allows, and the map's quality varies with it.
+    # Time-based on the mapper thread's CPU time: each keyframe gets the same work however
+    # loaded the shared CPU is (a wall-time budget gave a keyframe as many iterations as the
+    # load allowed), and more iterations as steps get cheaper. iterations = min_iterations:
+    # offline, a keyframe keeps its whole budget before the next queued one is taken (the
+    # tracker waits for the capped keyframe queue); the iteration count only caps it.
     # Benchmarks of tracking or throughput alone add
     # `--set mapper.enabled=false restoration.enabled=false`.
-    iterations: 20
-    min_iterations: 20
-    time_s: 20.0
-    # An iteration's cost grows with the Gaussian count: the cap keeps a keyframe's iterations
-    # inside time_s on a CPU (`rgs-edge bench mapper` prints the time per keyframe).
+    clock: thread
+    time_s: 3.0
+    iterations: 200
+    min_iterations: 200
+    # After the last keyframe, a pass over all keyframes alike (before the final save).
+    final_time_s: 5.0
+    # An iteration's cost grows with the Gaussian count: the cap bounds it (`rgs-edge bench
+    # mapper` prints the time per keyframe). At the cap a keyframe evicts the least opaque
+    # Gaussians to seed the parts of the scene the map has not seen.
     max_gaussians: 30000
+    evict_fraction: 0.1

@@ -29,8 +29,14 @@ class LearningRates:
 class BudgetConfig:
     """Per-keyframe work limits and the map's size caps (DESIGN.md back-pressure)."""
 
-    # Wall time the mapper may spend on one keyframe: seeding + refinement until the next one.
+    # Time the mapper may spend on one keyframe: seeding + refinement until the next one, on
+    # `clock`.
     time_s: float = 2.0
+    # "wall": time_s is wall time (a live camera's keyframes arrive in wall time); "thread": the
+    # mapper thread's CPU time, so a keyframe gets the same work however loaded the CPU is, and
+    # more iterations as steps get cheaper (the cpu backend's kernels run on the mapper thread
+    # when mapper.threads is 1; with more kernel threads their pool's time is not counted).
+    clock: Literal["wall", "thread"] = "wall"
     # Optimisation iterations per keyframe (refinement stops at whichever budget runs out first).
     iterations: int = 60
     # Iterations a new keyframe always gets before interrupt() can stop refinement
@@ -41,6 +47,13 @@ class BudgetConfig:
     # Cap on the mapper's own tensors (Gaussians with gradients and Adam moments + stored
     # keyframes), in MiB; the Gaussian cap is lowered so that the estimate stays under it.
     max_memory_mb: float = 512.0
+    # After the last keyframe, refine over all stored keyframes alike for this long (on `clock`;
+    # 0 = no final pass). It runs after the last frame's pose is out, before the final save.
+    final_time_s: float = 0.0
+    # At the Gaussian cap, a keyframe may evict up to this fraction of the cap (the least opaque
+    # Gaussians) to seed where the map does not explain it: a capped map otherwise stops growing
+    # into new parts of the scene, and every later view of them renders holes. 0 = never evict.
+    evict_fraction: float = 0.0
     # Keyframes kept for re-training (oldest non-window ones are dropped at random past it).
     max_keyframes: int = 400
 
@@ -83,6 +96,10 @@ class SeedConfig:
     alpha_threshold: float = 0.5
     # ... or the rendered depth lies behind the measured one by more than this fraction of it.
     depth_rel_threshold: float = 0.1
+    # Colour a seed with the mean of its grid cell (the stride | 1 square around it) instead of
+    # the pixel under it: a seed is about a cell wide, and the texture finer than the grid the
+    # one pixel carries is aliasing a blob of that size cannot show (mapping/seeding.py).
+    cell_colour: bool = False
     # Initial opacity of a new Gaussian.
     init_opacity: float = 0.8
     # Initial std-dev = this x mean 3D distance to the `knn` nearest fellow seeds ...

@@ -123,6 +123,8 @@ class GaussianMapper:
         self.n_inserted = 0
         self.skipped_holdout = 0
         self.seeded_keypoints = 0  # Gaussians seeded at tracked keypoints (bench figure)
+        self.final_iterations = 0  # iterations of finish()'s pass
+        self.evicted = 0  # Gaussians dropped at the cap to seed new parts of the scene
         self._interrupt = threading.Event()  # the only state shared with other threads
         self._kf_t0_ns = 0
         self._kf_iters = 0
@@ -162,6 +164,10 @@ class GaussianMapper:
             return self._kf_spent_s < b.time_s
         return self._kf_iters < b.iterations and self._kf_spent_s + next_s <= b.time_s
 
+    def _now_ns(self) -> int:
+        """The budget's clock: the mapper thread's CPU time or wall time (budget.clock)."""
+        return time.thread_time_ns() if self.cfg.budget.clock == "thread" else time.perf_counter_ns()
+
     def interrupt(self) -> None:
         """Ask refine() to return at the next iteration boundary. Safe from any thread."""
         self._interrupt.set()
@@ -172,7 +178,7 @@ class GaussianMapper:
             # A kernel compile inside the first keyframe's budget would also make its planning
             # (the slowest recent iteration) refuse every later iteration.
             self.warmup()
-        t0 = time.perf_counter_ns()
+        t0 = self._now_ns()
         self._finish_keyframe()
         self._interrupt.clear()
         if self.cfg.holdout_every > 0 and kf.frame.frame_id % self.cfg.holdout_every == 0:
@@ -199,7 +205,7 @@ class GaussianMapper:
         self.n_inserted += 1
         self._kf_t0_ns = t0
         self._kf_iters = 0
-        self._kf_spent_s = (time.perf_counter_ns() - t0) / 1e9
+        self._kf_spent_s = (self._now_ns() - t0) / 1e9
         every = self.cfg.checkpoint_every_kf
         if self.out_dir is not None and every > 0 and self.n_inserted % every == 0:
             self.save(self.out_dir / "map.ply")
@@ -207,11 +213,12 @@ class GaussianMapper:
     def refine(self, budget_s: float) -> MapStats:
         """Optimise for about budget_s seconds, within the current keyframe's budgets.
 
+        Times are on the budget's clock (budget.clock), budget_s too.
         budget_s is honoured at iteration granularity: one iteration always runs when the
         keyframe's own time and iteration budgets allow it (a slice shorter than an iteration
         would otherwise never make progress on the CPU). With the keyframe's budget spent, it
         waits up to budget_s for interrupt() instead of spinning, and returns 0 iterations."""
-        t0 = time.perf_counter_ns()
+        t0 = self._now_ns()
         b = self.cfg.budget
         iters, losses, interrupted = 0, [], False
         kf_left_s = b.time_s - self._kf_spent_s
@@ -221,23 +228,23 @@ class GaussianMapper:
                 if self._interrupt.is_set() and self._kf_iters >= b.min_iterations:
                     interrupted = True
                     break
-                elapsed = (time.perf_counter_ns() - t0) / 1e9
+                elapsed = (self._now_ns() - t0) / 1e9
                 # Iteration times vary (densification, other load): plan with the slowest recent one.
                 next_s = _ITER_MARGIN * max(self._recent_iter_s, default=0.0)
                 if iters > 0 and elapsed + next_s > limit_s:
                     break
                 if (self._kf_iters > 0 and elapsed + next_s > kf_left_s) or elapsed >= kf_left_s:
                     break
-                ti = time.perf_counter_ns()
+                ti = self._now_ns()
                 losses.append(self.step())
-                dt = (time.perf_counter_ns() - ti) / 1e9
+                dt = (self._now_ns() - ti) / 1e9
                 self._recent_iter_s.append(dt)
                 iters += 1
                 self._kf_iters += 1
         else:
             interrupted = self._interrupt.wait(timeout=max(0.0, budget_s))
         # spent_s is mapping work only: an idle wait for the next keyframe reports 0.
-        spent = (time.perf_counter_ns() - t0) / 1e9 if iters else 0.0
+        spent = (self._now_ns() - t0) / 1e9 if iters else 0.0
         self._kf_spent_s += spent
         return MapStats(n_gaussians=len(self.opt), iterations=iters, spent_s=spent,
                         loss=float(np.mean(losses)) if losses else float("nan"), interrupted=interrupted)
@@ -260,8 +267,25 @@ class GaussianMapper:
         return self.opt.gaussians().detached()
 
     def finish(self) -> None:
-        """Close the per-keyframe accounting (call once at the end of a run)."""
+        """Close the per-keyframe accounting, then refine over every stored keyframe, drawn
+        uniformly, for budget.final_time_s (on the budget's clock; interrupt() ends it early).
+        Call once at the end of a run. Each keyframe's own budget mostly trains the newest
+        views; the pass evens out what the early ones left underfitted."""
         self._finish_keyframe()
+        b = self.cfg.budget
+        if b.final_time_s <= 0.0 or not self.views:
+            return
+        self._interrupt.clear()
+        t0 = self._now_ns()
+        while not self._interrupt.is_set():
+            next_s = _ITER_MARGIN * max(self._recent_iter_s, default=0.0)
+            elapsed = (self._now_ns() - t0) / 1e9
+            if elapsed + next_s > b.final_time_s:
+                break
+            ti = self._now_ns()
+            self.step(uniform=True)
+            self._recent_iter_s.append((self._now_ns() - ti) / 1e9)
+            self.final_iterations += 1
 
     def memory_estimate_mb(self) -> float:
         """Estimate of the mapper's own memory: Gaussians with grads and Adam moments, stored
@@ -317,6 +341,7 @@ class GaussianMapper:
         else:
             need = torch.ones_like(depth, dtype=torch.bool)
         need &= static
+        self._evict_for_seeds(need, depth)
         i = self.intr
         new, px = seed_gaussians(view.rgb_u8.float() / 255.0, depth, need, np.asarray(T_wc, dtype=np.float64),
                              i.fx, i.fy, i.cx, i.cy, self.cfg.seed_points, self.cfg.sh_degree,
@@ -330,20 +355,44 @@ class GaussianMapper:
         log.debug("kf %d: seeded %d Gaussians (%d at keypoints; total %d)", view.kf_id, len(new),
                   int(px.from_keypoint.sum()), len(self.opt))
 
-    def _pick_view(self) -> TrainView:
+    def _evict_for_seeds(self, need: torch.Tensor, depth: torch.Tensor) -> None:
+        """At the cap, drop the least opaque Gaussians (up to budget.evict_fraction of the cap)
+        so that the grid seeds `need` (h,w) bool asks for fit."""
+        b, sp = self.cfg.budget, self.cfg.seed_points
+        n = len(self.opt)
+        if b.evict_fraction <= 0.0 or n == 0:
+            return
+        o = sp.stride // 2
+        d = depth[o::sp.stride, o::sp.stride]
+        wanted = int((need[o::sp.stride, o::sp.stride] & (d >= sp.min_depth_m) & (d <= sp.max_depth_m)).sum())
+        k = min(wanted - self.room(), int(b.evict_fraction * b.max_gaussians), n)
+        if k <= 0:
+            return
+        order = torch.argsort(self.opt.params["logit_opacities"].detach())
+        keep = torch.ones(n, dtype=torch.bool, device=self.device)
+        keep[order[:k]] = False
+        self.opt.edit(keep, None)
+        self.stats = GradStats(self.stats.grad_sum[keep], self.stats.count[keep], self.stats.max_radius[keep])
+        self.evicted += k
+        log.debug("evicted %d Gaussians to seed %d grid pixels", k, wanted)
+
+    def _pick_view(self, uniform: bool = False) -> TrainView:
         n = len(self.views)
         if n == 1:
             return self.views[0]
+        if uniform:
+            return self.views[int(self.rng.integers(n))]
         if self.rng.random() < self.cfg.window_prob:
             return self.views[n - 1 - int(self.rng.integers(min(self.cfg.window_size, n)))]
         return self.views[int(self.rng.integers(n))]
 
-    def step(self) -> float:
-        """One optimisation step on a sampled stored view: render, loss, backward, optimiser
-        step (the `mapper.step` span), then density control when it is due -> the loss."""
+    def step(self, uniform: bool = False) -> float:
+        """One optimisation step on a sampled stored view (the window-weighted draw, or any
+        stored view alike when `uniform`): render, loss, backward, optimiser step (the
+        `mapper.step` span), then density control when it is due -> the loss."""
         cfg = self.cfg
         with span("mapper.step"):
-            view = self._pick_view()
+            view = self._pick_view(uniform)
             self.opt.zero_grad()
             out = rasterize(self.opt.gaussians(), self._camera(view), self.raster)
             target = view.rgb_u8.float() / 255.0

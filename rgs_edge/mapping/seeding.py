@@ -150,6 +150,22 @@ def neighbour_scales(points_w: np.ndarray, z_m: np.ndarray, focal_px: float, cfg
     return cfg.scale_factor * np.clip(spacing, cfg.min_scale_px * foot, cfg.max_scale_px * foot)
 
 
+def cell_mean_rgb(rgb: torch.Tensor, stride: int) -> torch.Tensor:
+    """(h,w,3) image -> (h,w,3) mean over the odd (stride | 1)-wide square around each pixel
+    (the border averages the pixels inside the image only).
+
+    A seed stands for the cell of the grid around it, and starts about that wide: its colour is
+    the cell's mean. The colour of the one pixel under it is that plus the texture finer than
+    the grid, which a blob of the cell's size cannot show; fitted from there, the texture the
+    seeds alias costs iterations to average out, and a view between the keyframes sees it as
+    noise."""
+    k = stride | 1
+    if k == 1:
+        return rgb
+    x = rgb.permute(2, 0, 1)[None]
+    return torch.nn.functional.avg_pool2d(x, k, stride=1, padding=k // 2, count_include_pad=False)[0].permute(1, 2, 0)
+
+
 def seed_gaussians(rgb: torch.Tensor, depth_m: torch.Tensor, allowed: torch.Tensor, T_wc: np.ndarray,
                    fx: float, fy: float, cx: float, cy: float, cfg: SeedConfig, sh_degree: int,
                    max_new: int, gen: torch.Generator, kp_uv: np.ndarray | None = None,
@@ -172,7 +188,7 @@ def seed_gaussians(rgb: torch.Tensor, depth_m: torch.Tensor, allowed: torch.Tens
     n = len(px)
     iu, iv = nearest_pixel(px.uv)
     iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
-    colour = rgb[torch.from_numpy(iv).to(dev), torch.from_numpy(iu).to(dev)]
+    colour = (cell_mean_rgb(rgb, cfg.stride) if cfg.cell_colour else rgb)[torch.from_numpy(iv).to(dev), torch.from_numpy(iu).to(dev)]
     quats = torch.zeros(n, 4, device=dev, dtype=dt)
     quats[:, 0] = 1.0
     logit = math.log(cfg.init_opacity / (1 - cfg.init_opacity))

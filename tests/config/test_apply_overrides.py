@@ -6,9 +6,9 @@ from rgs_edge.errors import ConfigError
 
 
 def test_overrides_on_a_built_config_equal_loading_them():
-    base = load_config("cpu", ["mapper.budget.iterations=50"])
+    base = load_config("cpu", ["mapper.budget.iterations=300"])
     got = apply_overrides(base, ["perception.detector=none", "mapper.enabled=true"])
-    assert got == load_config("cpu", ["mapper.budget.iterations=50", "perception.detector=none",
+    assert got == load_config("cpu", ["mapper.budget.iterations=300", "perception.detector=none",
                                       "mapper.enabled=true"])
     assert got.profile_name == "cpu" and base.perception.detector == "selfie"
 

@@ -47,7 +47,8 @@ def tiny_seq(tmp_path_factory):
 
 def _cfg():
     return load_config("cpu", ["mapper.resolution_scale=1.0", "mapper.budget.iterations=30",
-                               "mapper.budget.time_s=60.0", "mapper.budget.min_iterations=5"])
+                               "mapper.budget.time_s=60.0", "mapper.budget.min_iterations=5",
+                               "mapper.budget.final_time_s=0"])
 
 
 def test_bench_then_render_and_eval(tiny_seq, tmp_path):

@@ -256,3 +256,91 @@ def test_one_slow_iteration_does_not_stop_later_keyframes(frames):
     assert m.accepts_keyframes() is False or m.refine(5.0).iterations >= 1
     m.insert_keyframe(frames[1])
     assert m.refine(5.0).iterations >= 1  # the fresh estimate lets the keyframe go on
+
+
+@pytest.mark.parametrize("clock", ["wall", "thread"])
+def test_time_budget_clock(frames, monkeypatch, clock):
+    """On the thread clock a keyframe's time budget counts the mapper thread's CPU time only:
+    time the thread spends waiting (here a sleep inside each step, as a loaded CPU's other
+    threads would take) does not use it up. On the wall clock it does."""
+    import time as _time
+
+    m = GaussianMapper(_cfg(budget=BudgetConfig(time_s=0.3, iterations=12, min_iterations=1, clock=clock)))
+    step = m.step
+
+    def slow_step():
+        _time.sleep(0.05)
+        return step()
+
+    monkeypatch.setattr(m, "step", slow_step)
+    m.insert_keyframe(frames[0])
+    n = 0
+    while (k := m.refine(0.0).iterations) > 0:
+        n += k
+    cpu_per_step_s = m._kf_spent_s / max(n, 1)
+    if clock == "wall":
+        assert n <= 6  # 0.3 s of wall time holds at most six 50 ms sleeps
+    else:
+        assert n > 6 and cpu_per_step_s < 0.05
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.25])
+def test_at_the_cap_a_keyframe_evicts_the_least_opaque_to_seed(frames, fraction):
+    cap = 150
+    m = GaussianMapper(_cfg(budget=BudgetConfig(time_s=60.0, iterations=2, min_iterations=1, max_gaussians=cap,
+                                                evict_fraction=fraction)))
+    m.insert_keyframe(frames[0])
+    assert len(m.opt) == cap
+    op = m.opt.params["logit_opacities"].detach().clone()
+    op[:10] = -8.0  # the ten least opaque
+    m.opt.set_values("logit_opacities", op)
+    view = m.views[-1]
+    need = torch.ones_like(view.depth_m, dtype=torch.bool)
+    m._evict_for_seeds(need, view.depth_m)
+    if fraction == 0.0:
+        assert len(m.opt) == cap and m.evicted == 0
+    else:
+        assert m.evicted == int(0.25 * cap) and len(m.opt) == cap - m.evicted
+        assert len(m.stats.grad_sum) == len(m.opt)
+        # the ten transparent ones went first
+        assert float(torch.sigmoid(m.opt.params["logit_opacities"].detach()).min()) > float(torch.sigmoid(
+            torch.tensor(-8.0)))
+        m.insert_keyframe(frames[4])  # seeds into the room made, never past the cap
+        assert len(m.opt) <= cap
+
+
+@pytest.mark.parametrize("final_s", [0.0, 0.5])
+def test_finish_refines_over_every_keyframe_for_final_time(frames, final_s):
+    m = GaussianMapper(_cfg(budget=BudgetConfig(time_s=60.0, iterations=1, min_iterations=1, final_time_s=final_s,
+                                                clock="thread")))
+    for kf in frames[:3]:
+        m.insert_keyframe(kf)
+        m.refine(0.0)
+    before = float(np.mean([_render_psnr(m, kf) for kf in frames[:3]]))
+    it0 = m.total_iterations
+    m.finish()
+    if final_s == 0.0:
+        assert m.final_iterations == 0 and m.total_iterations == it0
+        return
+    assert m.final_iterations > 0 and m.total_iterations == it0 + m.final_iterations
+    assert float(np.mean([_render_psnr(m, kf) for kf in frames[:3]])) > before
+
+
+def test_interrupt_ends_the_final_pass(frames):
+    m = GaussianMapper(_cfg(budget=BudgetConfig(time_s=60.0, iterations=1, min_iterations=1, final_time_s=600.0)))
+    m.insert_keyframe(frames[0])
+    done = threading.Event()
+
+    def keep_interrupting():
+        while not done.wait(0.3):
+            if m.final_iterations > 0:
+                m.interrupt()
+
+    t = threading.Thread(target=keep_interrupting)
+    t.start()
+    try:
+        m.finish()  # would run for ten minutes without the interrupt
+    finally:
+        done.set()
+        t.join()
+    assert m.final_iterations > 0

@@ -156,3 +156,19 @@ def test_mapper_seeds_keypoints_outside_dynamic_pixels_only_where_unexplained():
     new_uv, _ = _project(m.gaussians().means[n0:].double().numpy())
     assert 0 < len(new_uv) < 0.5 * n0
     assert ((new_uv[:, 0] > 8) & (new_uv[:, 0] < 23.5) & (new_uv[:, 1] > 3) & (new_uv[:, 1] < 18.5)).all()
+
+
+def test_seed_colour_is_the_mean_of_its_cell():
+    """A checkerboard finer than the seed grid seeds its mean colour, not the pixel under the seed."""
+    from rgs_edge.mapping.seeding import cell_mean_rgb
+
+    h, w = 20, 24
+    yy, xx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    board = ((xx + yy) % 2).float()[..., None].expand(h, w, 3).contiguous()
+    m = cell_mean_rgb(board, 4)
+    inner = m[2:-2, 2:-2]
+    assert torch.allclose(inner, torch.full_like(inner, 0.5), atol=0.05)
+    assert torch.equal(cell_mean_rgb(board, 1), board)
+    # the border averages inside pixels only: a constant image stays constant
+    flat = torch.full((h, w, 3), 0.3)
+    assert torch.allclose(cell_mean_rgb(flat, 4), flat)

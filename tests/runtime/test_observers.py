@@ -68,6 +68,8 @@ def test_rrd_recording_of_a_run_holds_every_entity(seq, tmp_path):
     rrd = tmp_path / "out" / "run.rrd"  # inside OUT: a file of the run
     rc = main(["run", "--source", f"tum:{seq}", "--out", str(tmp_path / "out"), "--rrd", str(rrd),
                "--no-progress", "--set", "mapper.enabled=true", "--set", "profiling.plots=false",
+               "--set", "mapper.budget.iterations=20", "--set", "mapper.budget.min_iterations=20",
+               "--set", "mapper.budget.final_time_s=0",
                "--set", "observe.image_period_s=0", "--set", "observe.queue_frames=64"])
     assert rc == 0
     rows = rrd_entities(rrd)

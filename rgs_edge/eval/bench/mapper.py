@@ -220,6 +220,8 @@ def _result(mapper: GaussianMapper, cfg, out: Path, *, sequence: str, removal: b
     d["gaussians_per_keyframe"] = counts
     d["kf_time_s"] = mapper.kf_time_s
     d["kf_iterations"] = mapper.kf_iterations
+    d["final_iterations"] = mapper.final_iterations
+    d["evicted"] = mapper.evicted
     d["rss_per_keyframe_mb"] = rss_kf
     atomic_write_json(out / "bench_mapper.json", d, indent=2)
     return result

@@ -22,7 +22,8 @@ def small_static(tmp_path_factory):
 def _cfg(*extra: str):
     return load_config("cpu", ["mapper.enabled=true", "perception.detector=none", "mapper.resolution_scale=0.25",
                                "mapper.budget.iterations=4",
-                               "mapper.budget.min_iterations=4", "mapper.budget.time_s=30", *extra])
+                               "mapper.budget.min_iterations=4", "mapper.budget.time_s=30",
+                               "mapper.budget.final_time_s=0", *extra])
 
 
 def _trained_frames(run) -> list[int]:
