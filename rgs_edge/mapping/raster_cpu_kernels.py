@@ -11,9 +11,11 @@ Both passes vectorise across pixels (SIMD lanes), which is what makes them fast:
 live in one float32 state array, field after field (PMAX lanes each), and inside a field in
 columns of LANES pixels (column-major within a column block: lane i = xb*ts*LANES + ly*LANES +
 lx%LANES). A Gaussian visits, per column block its box touches, the contiguous run of lanes of
-its box's rows: one loop with no branches and no early exit (masks are selects and 0/1 factors),
-the exponential a polynomial (exp_nonpos), the offsets of the fields compile-time constants, so
-LLVM's loop vectoriser proves the fields apart without run-time checks. Indices are unsigned so
+its box's rows: loops with no branches and no early exit (masks are selects and 0/1 factors),
+the exponential a polynomial (exp2_nonpos) in a loop of its own that writes alpha (no
+loop-carried state, so the out-of-order core overlaps many lanes' exp chains), the offsets of
+the fields compile-time constants, so LLVM's loop vectoriser proves the fields apart without
+run-time checks. Indices are unsigned so
 numba emits no negative-index wraparound (which defeats the vectoriser).
 
 Forward (per tile; callers split the tiles over threads, the kernels release the GIL): front to
@@ -59,12 +61,14 @@ def _field(k: int) -> np.uint64:
 # forward tile state: pixel x, y (px), transmittance, stop position, accumulated feats
 _F_PX, _F_PY, _F_T, _F_STOP = _field(0), _field(1), _field(2), _field(3)
 _F_ACC0, _F_ACC1, _F_ACC2, _F_ACC3, _F_ACC4 = (_field(4 + c) for c in range(N_FEATS))
-_N_FWD_FIELDS = 4 + N_FEATS
+_F_A = _field(4 + N_FEATS)
+_N_FWD_FIELDS = 5 + N_FEATS
 # backward tile state: pixel x, y, transmittance, S (sum of later w_j g.f_j), n_last, dL/dout
 _B_PX, _B_PY, _B_T, _B_S, _B_NL = (_field(k) for k in range(5))
 _B_D0, _B_D1, _B_D2, _B_D3, _B_D4 = (_field(5 + c) for c in range(N_FEATS))
-_N_BWD_FIELDS = 5 + N_FEATS
-_NEVER = np.float32(1e9)  # stop position of a pixel still compositing
+_B_A = _field(5 + N_FEATS)
+_N_BWD_FIELDS = 6 + N_FEATS
+_NEVER = np.float32(2.0**20)  # stop position of a pixel still compositing
 _ZERO = np.float32(0.0)
 _HALF = np.float32(0.5)
 _ONE = np.float32(1.0)
@@ -81,27 +85,25 @@ def _f32_from_bits(typingctx, bits):
     return sig, codegen
 
 
-# Cephes' expf: exp(x) = 2^n exp(r), n = round(x / ln 2), r = x - n ln 2 (in two parts, so r is
-# exact), exp(r) a degree-7 polynomial on |r| <= ln(2)/2: ~1 ulp. Written out (not math.exp, which
-# is a libm call per lane) so the compositing loops vectorise.
+# exp2 by range reduction: 2^x = 2^n 2^f, n = round(x), f = x - n in [-1/2, 1/2] (exact), 2^f
+# its degree-7 Taylor polynomial (truncation 5e-9, so float32 rounding dominates: ~1e-7
+# relative), 2^n put into the exponent bits. Written out (math.exp is a libm call per lane) so
+# the compositing loops vectorise; the kernels fold log2(e) into each Gaussian's conic.
 _LOG2E = np.float32(1.4426950408889634)
-_LN2_HI = np.float32(0.693359375)
-_LN2_LO = np.float32(-2.12194440e-4)
-_EXP_C = tuple(np.float32(c) for c in (1.9875691500e-4, 1.3981999507e-3, 8.3334519073e-3, 4.1665795894e-2,
-                                       1.6666665459e-1, 5.0000001201e-1))
-_C0, _C1, _C2, _C3, _C4, _C5 = _EXP_C
-_EXP_XMIN = np.float32(-87.0)  # 2^n stays a normal float32 above this
+_EXP2_C = tuple(np.float32(math.log(2.0) ** k / math.factorial(k)) for k in range(8))
+_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = _EXP2_C
+_EXP2_XMIN = np.float32(-126.0)  # 2^n stays a normal float32 above this
 
 
 @numba.njit(inline="always")
-def exp_nonpos(x):
-    """exp(min(x, 0)) for float32 x, relative error ~1e-7; inputs below -87 give exp(-87)."""
-    x = max(min(x, _ZERO), _EXP_XMIN)
-    n = np.floor(x * _LOG2E + _HALF)
-    r = x - n * _LN2_HI - n * _LN2_LO
-    p = ((((_C0 * r + _C1) * r + _C2) * r + _C3) * r + _C4) * r + _C5
-    y = p * r * r + r + _ONE
-    return y * _f32_from_bits((np.int32(n) + np.int32(127)) << np.int32(23))
+def exp2_nonpos(x):
+    """2^min(x, 0) for float32 x, relative error ~1e-7; inputs below -126 give 2^-126."""
+    x = max(min(x, _ZERO), _EXP2_XMIN)
+    n = np.floor(x + _HALF)
+    f = x - n
+    f2 = f * f  # Estrin's scheme: a shorter dependency chain than Horner's
+    p = ((_C0 + _C1 * f) + (_C2 + _C3 * f) * f2) + ((_C4 + _C5 * f) + (_C6 + _C7 * f) * f2) * (f2 * f2)
+    return p * _f32_from_bits((np.int32(n) + np.int32(127)) << np.int32(23))
 
 
 @numba.njit(**_JIT)
@@ -249,23 +251,30 @@ def _init_coords(st, f_px, f_py, ox, oy, ts):
 
 
 @numba.njit(inline="always", **_JIT)
+def _alpha_run(st, f_px, f_py, f_a, start, stop, u, v, hA, nB, hC, op):
+    """alpha (unclamped) of one Gaussian at the lanes [start, stop) into field f_a. A loop of its
+    own: no loop-carried state, so the out-of-order core overlaps many lanes' exp chains."""
+    for i in range(np.uint64(start), np.uint64(stop)):
+        dx = st[f_px + i] - u
+        dy = st[f_py + i] - v
+        st[f_a + i] = op * exp2_nonpos((hA * dx + nB * dy) * dx + hC * dy * dy)
+
+
+@numba.njit(inline="always", **_JIT)
 def _forward_run(st, start, stop, u, v, hA, nB, hC, op, t_min, pos, f0, f1, f2, f3, f4):
     """Composite one Gaussian into the lanes [start, stop) of the forward state."""
+    _alpha_run(st, _F_PX, _F_PY, _F_A, start, stop, u, v, hA, nB, hC, op)
     for i in range(np.uint64(start), np.uint64(stop)):
-        dx = st[_F_PX + i] - u
-        dy = st[_F_PY + i] - v
-        a = min(op * exp_nonpos((hA * dx + nB * dy) * dx + hC * dy * dy), ALPHA_MAX)
+        a = min(st[_F_A + i], ALPHA_MAX)
         stop_i = st[_F_STOP + i]
         t = st[_F_T + i]
         a = a if a >= ALPHA_MIN else _ZERO
         a = a if stop_i > pos else _ZERO  # the pixel stopped at an earlier entry
-        t_next = t * (_ONE - a)
-        keep = np.float32(t_next >= t_min)  # 0: this entry stops the pixel (not composited)
-        # Blends by 0/1 factors, not selects: LLVM turns a select of a loaded value into a
-        # masked store, which is slow on x86.
-        st[_F_STOP + i] = keep * stop_i + (_ONE - keep) * pos
-        st[_F_T + i] = keep * t_next + (_ONE - keep) * t
-        w = keep * a * t
+        keep = np.float32(t * (_ONE - a) >= t_min)  # 0: this entry stops the pixel (not composited)
+        a = a * keep
+        st[_F_STOP + i] = (stop_i - pos) * keep + pos
+        st[_F_T + i] = t * (_ONE - a)
+        w = a * t
         st[_F_ACC0 + i] += w * f0
         st[_F_ACC1 + i] += w * f1
         st[_F_ACC2 + i] += w * f2
@@ -312,9 +321,10 @@ def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts
         bx0, bx1, by0, by1 = _box(u, v, ext[g, 0], ext[g, 1], ox, oy, w_t, h_t)
         if bx1 <= bx0 or by1 <= by0:
             continue
-        hA = half * params[g, 2]
-        nB = -params[g, 3]
-        hC = half * params[g, 4]
+        # the exponent in base 2: -log2(e) (A dx^2 + 2B dx dy + C dy^2) / 2
+        hA = half * _LOG2E * params[g, 2]
+        nB = -_LOG2E * params[g, 3]
+        hC = half * _LOG2E * params[g, 4]
         op = params[g, 5]
         posf = np.float32(pos)
         for xb in range(bx0 // LANES, (bx1 - 1) // LANES + 1):
@@ -348,24 +358,17 @@ def forward_tiles(params, feats, ext, tile_start, glist, tiles, width, height, t
 
 @numba.njit(inline="always", **_JIT_SUM)
 def _backward_run(st, start, stop, u, v, hA, nB, hC, op, pos, f0, f1, f2, f3, f4):
+    _alpha_run(st, _B_PX, _B_PY, _B_A, start, stop, u, v, hA, nB, hC, op)
     """One Gaussian over the lanes [start, stop) of the backward state, back to front: updates
     T and S there and returns its sums: dpow, dpow*dx, dpow*dy, dpow*dx*dx, dpow*dx*dy,
     dpow*dy*dy (dpow = dL/dexponent) and w*dL/dout per channel."""
-    s1 = _ZERO
-    sx = _ZERO
-    sy = _ZERO
-    sxx = _ZERO
-    sxy = _ZERO
-    syy = _ZERO
     d0 = _ZERO
     d1 = _ZERO
     d2 = _ZERO
     d3 = _ZERO
     d4 = _ZERO
     for i in range(np.uint64(start), np.uint64(stop)):
-        dx = st[_B_PX + i] - u
-        dy = st[_B_PY + i] - v
-        a_raw = op * exp_nonpos((hA * dx + nB * dy) * dx + hC * dy * dy)
+        a_raw = st[_B_A + i]
         a = min(a_raw, ALPHA_MAX)
         a = a if a >= ALPHA_MIN else _ZERO
         a = a if st[_B_NL + i] > pos else _ZERO  # after the entry that stopped the pixel
@@ -387,7 +390,17 @@ def _backward_run(st, start, stop, u, v, hA, nB, hC, op, pos, f0, f1, f2, f3, f4
         s = st[_B_S + i]
         d_alpha = t * gf - s * inv
         st[_B_S + i] = s + w * gf
-        dpow = d_alpha * a if a_raw < ALPHA_MAX else _ZERO  # clamped alphas pass no gradient
+        st[_B_A + i] = d_alpha * a if a_raw < ALPHA_MAX else _ZERO  # dL/dexponent; clamped alphas pass none
+    s1 = _ZERO
+    sx = _ZERO
+    sy = _ZERO
+    sxx = _ZERO
+    sxy = _ZERO
+    syy = _ZERO
+    for i in range(np.uint64(start), np.uint64(stop)):
+        dpow = st[_B_A + i]
+        dx = st[_B_PX + i] - u
+        dy = st[_B_PY + i] - v
         s1 += dpow
         sx += dpow * dx
         sy += dpow * dy
@@ -445,7 +458,7 @@ def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last,
         posf = np.float32(k - s0)
         s1 = sx = sy = sxx = sxy = syy = d0 = d1 = d2 = d3 = d4 = _ZERO
         for xb in range(bx0 // LANES, (bx1 - 1) // LANES + 1):
-            r = _backward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, half * A, -B, half * C, op,
+            r = _backward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, half * _LOG2E * A, -_LOG2E * B, half * _LOG2E * C, op,
                               posf, feats[g, 0], feats[g, 1], feats[g, 2], feats[g, 3], feats[g, 4])
             s1 += r[0]
             sx += r[1]

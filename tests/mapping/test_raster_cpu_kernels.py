@@ -15,29 +15,29 @@ from rgs_edge.mapping.gaussians import random_gaussians
 from rgs_edge.mapping.rasterizer import rasterize
 
 
-@numba.njit(cache=False)
-def _exp_many(x):
+@numba.njit(cache=False, fastmath={"contract"})
+def _exp2_many(x):
     out = np.empty_like(x)
     for i in range(x.shape[0]):
-        out[i] = k.exp_nonpos(x[i])
+        out[i] = k.exp2_nonpos(x[i])
     return out
 
 
-def test_exp_nonpos_is_accurate_to_float32_rounding():
+def test_exp2_nonpos_is_accurate_to_float32_rounding():
     rng = np.random.default_rng(0)
-    # the range compositing needs (alpha >= 1/255 means exponents above about -5.6) and beyond
-    x = np.concatenate([-rng.random(200_000) * 6.0, -rng.random(50_000) * 87.0,
-                        np.array([0.0, -1e-8, -0.5, -np.log(2.0), -86.9])]).astype(np.float32)
-    got = _exp_many(x).astype(np.float64)
-    want = np.exp(x.astype(np.float64))
-    assert float(np.max(np.abs(got - want) / want)) < 2.5e-7
-    assert float(_exp_many(np.zeros(1, np.float32))[0]) == 1.0
+    # the range compositing needs (alpha >= 1/255 means exponents above about -8 in base 2) and beyond
+    x = np.concatenate([-rng.random(200_000) * 9.0, -rng.random(50_000) * 126.0,
+                        np.array([0.0, -1e-8, -0.5, -0.49999997, -1.0, -125.9])]).astype(np.float32)
+    got = _exp2_many(x).astype(np.float64)
+    want = np.exp2(x.astype(np.float64))
+    assert float(np.max(np.abs(got - want) / want)) < 2.0e-7
+    assert float(_exp2_many(np.zeros(1, np.float32))[0]) == 1.0
 
 
-def test_exp_nonpos_clamps_positive_and_very_negative_inputs():
-    got = _exp_many(np.array([3.0, 1e-3, -200.0, -np.inf], np.float32))
+def test_exp2_nonpos_clamps_positive_and_very_negative_inputs():
+    got = _exp2_many(np.array([3.0, 1e-3, -200.0, -np.inf], np.float32))
     assert got[0] == 1.0 and got[1] == 1.0
-    assert 0.0 < got[2] <= np.exp(-86.9) and got[3] == got[2]
+    assert 0.0 < got[2] <= np.exp2(-125.9) and got[3] == got[2]
 
 
 @pytest.mark.parametrize("tile_size", [3, 12, 16])
