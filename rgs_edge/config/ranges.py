@@ -49,6 +49,7 @@ RANGES: dict[str, dict[str, str]] = {
         "fuse_max_hamming": "[0,256]", "depth_edge_rel": ">=0", "cull_found_ratio": _UNIT,
         "cull_min_visible": ">=0", "cull_min_kf_obs": ">=0", "cull_after_kfs": ">=0"},
     "LocalBAConfig": {"thread_nice": "[0,19]", "window_kfs": ">=2", "max_fixed_kfs": ">=0", "iterations": ">=1",
+                      "converged_rel": "[0,1)",
                       "min_point_obs": ">=1"},
     "PoseGuardConfig": {
         "max_jump_m": ">0", "max_jump_deg": ">0", "driver_chi2_factor": ">=1", "min_drivers": ">=1",
@@ -58,7 +59,8 @@ RANGES: dict[str, dict[str, str]] = {
         "min_point_kfs": ">=0", "compact_min_bad": ">=0"},
     "RelocConfig": {"max_candidates": ">=1", "min_inliers": ">=6"},
     "LoopConfig": {
-        "min_kf_gap": ">=1", "every_n_kfs": ">=1", "max_candidates": ">=1", "min_score": ">=0", "min_inliers": ">=6",
+        "min_kf_gap": ">=1", "every_n_kfs": ">=1", "max_candidates": ">=1", "verify_candidates": ">=1",
+        "index_bits": "[1,16]", "index_tables": "[1,16]", "min_score": ">=0", "min_inliers": ">=6",
         "min_correction_m": ">=0", "max_residual_ratio": _UNIT, "max_shift_ratio": ">0"},
     "RestorationConfig": {
         "tracker_fill_keyframes": ">=0", "crop_margin_px": ">=0", "temporal_keyframes": ">=0",

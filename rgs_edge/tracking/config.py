@@ -129,7 +129,11 @@ class LocalBAConfig:
     thread_nice: int = 10
     window_kfs: int = 6  # keyframes optimised (the newest ones)
     max_fixed_kfs: int = 8  # other keyframes observing the window's points, held fixed
-    iterations: int = 6  # Levenberg-Marquardt iterations per run (Huber at the chi-square bounds)
+    iterations: int = 6  # Levenberg-Marquardt iterations per run at most (Huber at the chi-square bounds)
+    # ... and fewer: a step that lowers the robust cost by less than this share of it ends the
+    # run (LM from the tracked poses is at its optimum after a few steps; later ones move the
+    # cost by parts per million). 0 = always run `iterations` steps.
+    converged_rel: float = 1e-4
     min_point_obs: int = 2  # points seen by fewer keyframes in the problem are left out
 
 
@@ -145,7 +149,17 @@ class LoopConfig:
     enabled: bool = True
     min_kf_gap: int = 30  # only keyframes this many kf ids older are loop candidates
     every_n_kfs: int = 3  # run detection at every n-th keyframe (descriptor scoring costs)
-    max_candidates: int = 40  # oldest-first subsample cap of scored candidates
+    # Which old keyframes are brute-force matched (the ratio-test count below scores them):
+    # "index": every old keyframe is ranked by its bag of binary words (loop_index.py, no
+    #   trained vocabulary) and the verify_candidates best are matched;
+    # "subsample": max_candidates old keyframes, evenly spread, are all matched (a brute-force
+    #   match costs about as much as ranking a few hundred keyframes in the index).
+    candidates: Literal["index", "subsample"] = "index"
+    verify_candidates: int = 4
+    max_candidates: int = 40  # "subsample": the cap of evenly spread candidates
+    # "index": each descriptor gives index_tables words of index_bits fixed bits each
+    index_bits: int = 14
+    index_tables: int = 3
     min_score: int = 80  # ratio-test matches for a candidate to be verified
     min_inliers: int = 60  # PnP-RANSAC inliers that accept a loop
     min_correction_m: float = 0.02  # smaller corrections are not worth a pose-graph run

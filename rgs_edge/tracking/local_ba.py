@@ -45,8 +45,9 @@ class BAProblem:
 
 def _linearise(T: np.ndarray, p_w: np.ndarray, prob: BAProblem, K: np.ndarray, bf: float):
     """-> whitened residuals r (O,3), d r / d twist (O,3,6), d r / d p_w (O,3,3)."""
-    R, t = T[prob.cam, :3, :3], T[prob.cam, :3, 3]
-    p_cam = np.einsum("oij,oj->oi", R, p_w[prob.pt]) + t
+    T_o = np.take(T, prob.cam, axis=0)  # take: far cheaper than fancy indexing of (C,4,4)
+    R, t = T_o[:, :3, :3], T_o[:, :3, 3]
+    p_cam = np.einsum("oij,oj->oi", R, np.take(p_w, prob.pt, axis=0)) + t
     # pose_opt's residuals take world points and one pose; every row has its own pose here, so
     # feed camera points with an identity pose.
     obs = Observations(p_cam, prob.uv, prob.depth_m, prob.inv_sigma)
@@ -75,26 +76,33 @@ def _block_sum(ind: csr_matrix, vals: np.ndarray) -> np.ndarray:
     return np.asarray(ind @ flat).reshape((ind.shape[0],) + vals.shape[1:])
 
 
-def _same_point_pairs(pt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All ordered pairs (a, b) of observations of the same point, (a, a) included."""
-    order = np.argsort(pt, kind="stable")
-    ps = pt[order]
-    a_l, b_l = [order], [order]
-    for d in range(1, int(np.bincount(pt).max())):
-        same = ps[d:] == ps[:-d]
-        a, b = order[:-d][same], order[d:][same]
-        a_l += [a, b]
-        b_l += [b, a]
-    return np.concatenate(a_l), np.concatenate(b_l)
+def _dense_index(fcam: np.ndarray, fpt: np.ndarray, n_pts: int) -> np.ndarray:
+    """(F,6,3) flat indices of each free observation's H_cp block in the dense (6 nf, 3 P)
+    camera-by-point matrix (row 6 cam + i, column 3 pt + j)."""
+    i = np.arange(6)[None, :, None]
+    j = np.arange(3)[None, None, :]
+    return ((fcam[:, None, None] * 6 + i) * n_pts + fpt[:, None, None]) * 3 + j
 
 
-def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, iterations: int):
+def _scatter_dense(flat_idx: np.ndarray, blocks: np.ndarray, nf: int, n_pts: int) -> np.ndarray:
+    """Blocks (F,6,3) summed into the dense (6 nf, 3 P) matrix at flat_idx (a keyframe that
+    observes a point twice adds both)."""
+    return np.bincount(flat_idx.ravel(), weights=blocks.ravel(), minlength=18 * nf * n_pts).reshape(6 * nf, 3 * n_pts)
+
+
+def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, iterations: int,
+             converged_rel: float = 0.0):
     """Levenberg-Marquardt with the Schur complement on the (few) poses.
 
     Each observation touches one pose and one point, so H_pp is 3x3 block-diagonal (inverted
-    block by block) and the reduced camera system is a dense (6C x 6C) matrix, C < 20, summed
-    over pairs of observations of the same point.
-    delta (O,) Huber thresholds. -> (T_cw (C,4,4), p_w (P,3), whitened chi2 per observation (O,)).
+    block by block). The free poses' coupling to the points, H_cp, is held dense as a
+    (6 nf, 3 P) matrix (nf <= the window, a few thousand points: well under a MB), so the
+    reduced camera system S = H_cc - H_cp H_pp^-1 H_cp^T is one matrix product instead of a
+    sum over every pair of observations of the same point.
+    delta (O,) Huber thresholds. Stops after `iterations` accepted steps, or earlier once a
+    step changes nothing (|dp| < 1e-6 m and |dc| < 1e-7) or lowers the robust cost by less
+    than the share converged_rel of it (0 = never on that test).
+    -> (T_cw (C,4,4), p_w (P,3), whitened chi2 per observation (O,)).
     """
     T, p_w = prob.T_cw0.copy(), prob.p_w0.copy()
     C, P = T.shape[0], p_w.shape[0]
@@ -103,41 +111,42 @@ def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, itera
     fpos[free] = np.arange(free.size)
     nf = free.size
     fo = np.flatnonzero(fpos[prob.cam] >= 0)  # observations made by a free pose
-    fcam = fpos[prob.cam[fo]]
-    pa, pb = _same_point_pairs(prob.pt[fo])  # pairs among free observations (indices into fo)
-    pair_idx = fcam[pa] * nf + fcam[pb]
-    # the grouping matrices depend on the structure only: once per solve, not per use (the
-    # sparse constructions were a quarter of the solve)
-    I_pt, I_cam, I_pair, I_pt_fo = (_indicator(prob.pt, P), _indicator(fcam, nf),
-                                    _indicator(pair_idx, nf * nf), _indicator(prob.pt[fo], P))
+    fcam, fpt = fpos[prob.cam[fo]], prob.pt[fo]
+    # the grouping matrices and scatter indices depend on the structure only: once per solve
+    I_pt, I_cam = _indicator(prob.pt, P), _indicator(fcam, nf)
+    didx = _dense_index(fcam, fpt, P)
     r, J_x, J_p = _linearise(T, p_w, prob, K, bf)
     cost, w = _robust_cost(r, delta)
     lam = 1e-3
     tr = (0, 2, 1)
+    eye3, eye6 = np.eye(3), np.eye(6)
     for _ in range(iterations):
         JpT_w = J_p.transpose(tr) * w[:, None, None]
         H_pp = _block_sum(I_pt, JpT_w @ J_p)
         g_p = _block_sum(I_pt, (JpT_w @ r[:, :, None])[:, :, 0])
-        JxT_w = J_x[fo].transpose(tr) * w[fo, None, None]
-        H_cc = _block_sum(I_cam, JxT_w @ J_x[fo])
-        g_c = _block_sum(I_cam, (JxT_w @ r[fo, :, None])[:, :, 0])
-        B = JxT_w @ J_p[fo]  # (F,6,3) H_cp block of each free observation
+        J_xf = np.take(J_x, fo, axis=0)
+        JxT_w = J_xf.transpose(tr) * w[fo, None, None]
+        H_cc = _block_sum(I_cam, JxT_w @ J_xf)
+        g_c = _block_sum(I_cam, (JxT_w @ np.take(r, fo, axis=0)[:, :, None])[:, :, 0])
+        W = _scatter_dense(didx, JxT_w @ np.take(J_p, fo, axis=0), nf, P) if nf else None  # H_cp, (6nf, 3P)
+        cost_before = cost
         while True:
-            Hpp_d = H_pp + lam * np.einsum("pii->pi", H_pp)[:, :, None] * np.eye(3) + 1e-9 * np.eye(3)
+            Hpp_d = H_pp + lam * np.einsum("pii->pi", H_pp)[:, :, None] * eye3 + 1e-9 * eye3
             Hpp_inv = np.linalg.inv(Hpp_d)
             dc = np.zeros((nf, 6))
             if nf:
-                Y = B @ Hpp_inv[prob.pt[fo]]  # (F,6,3) = H_cp H_pp^-1 per observation
-                S = np.zeros((nf, nf, 6, 6))
-                S[np.arange(nf), np.arange(nf)] = H_cc + lam * np.einsum("cii->ci", H_cc)[:, :, None] * np.eye(6)
-                S -= _block_sum(I_pair, Y[pa] @ B[pb].transpose(tr)).reshape(nf, nf, 6, 6)
-                b = -(g_c - _block_sum(I_cam, (Y @ g_p[prob.pt[fo], :, None])[:, :, 0]))
-                S2 = S.transpose(0, 2, 1, 3).reshape(6 * nf, 6 * nf)
+                # Y = H_cp H_pp^-1: the block-diagonal inverse applied point by point
+                Y = np.einsum("kpj,pjl->kpl", W.reshape(6 * nf, P, 3), Hpp_inv, optimize=True).reshape(6 * nf, 3 * P)
+                S = -(Y @ W.T)
+                Hcc_d = H_cc + lam * np.einsum("cii->ci", H_cc)[:, :, None] * eye6
+                for j in range(nf):
+                    S[6 * j:6 * j + 6, 6 * j:6 * j + 6] += Hcc_d[j]
+                b = -(g_c.ravel() - Y @ g_p.ravel())
                 try:
-                    dc = np.linalg.solve(S2 + 1e-9 * np.eye(6 * nf), b.ravel()).reshape(nf, 6)
+                    dc = np.linalg.solve(S + 1e-9 * np.eye(6 * nf), b).reshape(nf, 6)
                 except np.linalg.LinAlgError:
                     return T, p_w, (r**2).sum(1)
-                rhs = -g_p - _block_sum(I_pt_fo, (B.transpose(tr) @ dc[fcam, :, None])[:, :, 0])
+                rhs = -g_p - (W.T @ dc.ravel()).reshape(P, 3)
             else:
                 rhs = -g_p
             dp = (Hpp_inv @ rhs[:, :, None])[:, :, 0]
@@ -156,6 +165,8 @@ def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, itera
                 return T, p_w, (r**2).sum(1)
         if np.abs(dp).max(initial=0) < 1e-6 and np.abs(dc).max(initial=0) < 1e-7:
             break
+        if cost_before - cost < converged_rel * cost_before:
+            break
     return T, p_w, (r**2).sum(1)
 
 
@@ -166,7 +177,8 @@ class LocalBAJob:
 
     prob: the problem; cams (C,) keyframe indices of prob's cameras; point_ids (P,) map ids of
     prob's points; kp (O,) keypoint index of each observation in its keyframe; pid (O,) its map
-    point id; thr (O,) chi-square bound; bf virtual-stereo focal * baseline; iterations."""
+    point id; thr (O,) chi-square bound; bf virtual-stereo focal * baseline; iterations and
+    converged_rel: solve_ba's stopping rule."""
 
     prob: BAProblem
     cams: np.ndarray
@@ -176,6 +188,7 @@ class LocalBAJob:
     thr: np.ndarray
     bf: float
     iterations: int
+    converged_rel: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -236,7 +249,7 @@ def build_local_ba(kfs: list[KeyframeData], points: MapPoints, K: np.ndarray, cf
                      uv, depth, 1.0 / cfg.features.scale_factor ** octave)
     thr = np.where(depth > 0, cfg.pose.chi2_rgbd, cfg.pose.chi2_mono)
     return LocalBAJob(prob, cams_a, uniq[uniq_keep], kp, pid, thr, K[0, 0] * cfg.pose.virtual_baseline_m,
-                      cb.iterations)
+                      cb.iterations, cb.converged_rel)
 
 
 def job_problem(job: LocalBAJob) -> str | None:
@@ -260,7 +273,7 @@ def solve_local_ba(job: LocalBAJob, K: np.ndarray) -> LocalBAResult | None:
         return None
     try:
         with np.errstate(all="ignore"):  # a diverging step is caught by result_problem, not warned
-            T, p_w, chi2 = solve_ba(job.prob, K, job.bf, np.sqrt(job.thr), job.iterations)
+            T, p_w, chi2 = solve_ba(job.prob, K, job.bf, np.sqrt(job.thr), job.iterations, job.converged_rel)
     except np.linalg.LinAlgError:
         return None
     return LocalBAResult(T, p_w, chi2)

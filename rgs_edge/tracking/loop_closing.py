@@ -1,9 +1,12 @@
 """Loop detection (descriptor similarity of non-neighbour keyframes + PnP-RANSAC verification)
 and correction (pose graph over all keyframes, then map points moved with their keyframe).
 
-Without a trained vocabulary (DBoW), similarity is the count of Lowe-ratio matches between the
-new keyframe's descriptors and each candidate's; candidates are old keyframes (kf id gap) only,
-subsampled to a fixed cap and checked every few keyframes to bound the cost.
+Candidates are old keyframes (kf id gap) only, checked every few keyframes. Their similarity is
+the count of Lowe-ratio matches between the new keyframe's descriptors and each candidate's;
+that brute-force match is the cost, so it runs on a few candidates: the best-ranked of all old
+keyframes by a bag-of-binary-words index (loop_index.py, `loop.candidates: index`), or an even
+subsample of them (`subsample`, the older scheme: a loop with a keyframe between the samples is
+missed).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from rgs_edge.core.geometry import invert_T, rotation_angle_deg
 from rgs_edge.tracking import guards
 from rgs_edge.tracking.config import TrackerConfig
 from rgs_edge.tracking.local_map import KeyframeData, MapPoints, alive_indices
+from rgs_edge.tracking.loop_index import KeyframeIndex
 from rgs_edge.tracking.matching import match_bruteforce
 from rgs_edge.tracking.pose_graph import Edge, optimize_pose_graph
 from rgs_edge.tracking.relocalization import pose_from_keyframe
@@ -77,6 +81,37 @@ class LoopCloser:
         self.loop_edges: list[Edge] = []  # kf indices (i, j); those keyframes are never culled
         self.n_rejected = 0
         self.last_rejection: str | None = None
+        cl = cfg.loop
+        self.index = KeyframeIndex(cl.index_bits, cl.index_tables) if cl.candidates == "index" else None
+        self._n_indexed = 0  # keyframes of the list already seen by _index_new
+
+    def forget_keyframe(self, kf_id: int) -> None:
+        """Drop a keyframe removed from the map from the candidate index."""
+        if self.index is not None:
+            self.index.remove(kf_id)
+
+    def _index_new(self, kfs: list[KeyframeData]) -> None:
+        """Index the keyframes added since the last call (kfs only grows: a culled keyframe
+        stays in it as a tombstone)."""
+        for kf in kfs[self._n_indexed:]:
+            if not kf.culled:
+                self.index.add(kf.kf_id, kf.feats.desc)
+        self._n_indexed = len(kfs)
+
+    def candidates(self, kfs: list[KeyframeData]) -> np.ndarray:
+        """Indices into kfs of the old keyframes (not culled) whose descriptors are matched
+        against the newest's."""
+        cl = self.cfg.loop
+        new = kfs[-1]
+        alive = alive_indices(kfs)
+        if self.index is None:
+            return loop_candidates(alive, new.kf_id, cl.min_kf_gap, cl.max_candidates)
+        ids = np.fromiter((kfs[i].kf_id for i in alive), np.int64, alive.size)
+        old = np.flatnonzero(ids <= new.kf_id - cl.min_kf_gap)
+        if old.size == 0:
+            return old
+        best = self.index.best(new.feats.desc, ids[old], cl.verify_candidates)
+        return alive[old[np.searchsorted(ids[old], best)]]  # kf ids grow along kfs
 
     def pinned(self) -> set[int]:
         """Keyframe indices in an accepted loop edge: culling keeps them (the edge needs both)."""
@@ -87,8 +122,12 @@ class LoopCloser:
         keyframes, or not one of every loop.every_n_kfs)."""
         cl = self.cfg.loop
         new = kfs[-1]
-        cands = loop_candidates(alive_indices(kfs), new.kf_id, cl.min_kf_gap, cl.max_candidates)
-        if cands.size == 0 or new.kf_id % cl.every_n_kfs != 0:
+        if self.index is not None:
+            self._index_new(kfs)
+        if new.kf_id % cl.every_n_kfs != 0:
+            return None
+        cands = self.candidates(kfs)
+        if cands.size == 0:
             return None
         return LoopScoreJob(len(kfs) - 1, cands, new.feats.desc, tuple(kfs[c].feats.desc for c in cands),
                             self.cfg.matching.fallback_ratio, self.cfg.matching.max_hamming)

@@ -12,7 +12,7 @@ Local BA runs either inline at the keyframe (`tracker.local_ba.mode: inline`: de
 the keyframe's frame pays ~100 ms) or on the LocalBAWorker thread (`thread`, the default: the
 job is cut from the map here, solved there on copies, and applied here at the start of a later
 track(); see local_mapping.py). Loop detection follows the same mode: its expensive half (the
-descriptor scoring of up to loop.max_candidates old keyframes) runs on the worker in thread
+descriptor matching of the loop candidates) runs on the worker in thread
 mode; verification and the pose-graph correction, which rewrite keyframe poses, always run
 here. No map state is shared, so the map needs no lock.
 """
@@ -529,6 +529,7 @@ class OrbTracker:
             self._frames[pos] = (fid, t, parent, T_p_c @ T_ref_f)
         self._frames_of_kf.setdefault(parent, []).extend(moved)
         kf.release()
+        self._loop.forget_keyframe(kf.kf_id)
         self.n_kfs_culled += 1
         self._map_epoch += 1
         log.debug("keyframe %d culled (redundant; %d frames re-anchored on keyframe %d)", c, len(moved), parent)

@@ -188,7 +188,7 @@ def test_non_finite_ba_result_is_not_applied(monkeypatch):
     """A solve that diverges to NaN is skipped and counted; the tracker goes on, map unchanged."""
     from rgs_edge.tracking import local_ba
 
-    def nan_solve(prob, K_, bf, delta, iterations):
+    def nan_solve(prob, K_, bf, delta, iterations, converged_rel=0.0):
         return np.full_like(prob.T_cw0, np.nan), prob.p_w0 * np.nan, np.zeros(prob.cam.size)
 
     monkeypatch.setattr(local_ba, "solve_ba", nan_solve)
