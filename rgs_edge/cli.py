@@ -166,6 +166,7 @@ def cmd_bench(args) -> int:
 
     from rgs_edge.config import load_config
     from rgs_edge.eval.sequences import Generated
+    from rgs_edge.sources.config import SourceConfig
 
     mod = importlib.import_module(f"rgs_edge.eval.bench.{args.what}")
     cfg = load_config(args.profile, list(getattr(mod, "DEFAULT_SETS", [])) + list(args.overrides))
@@ -173,8 +174,11 @@ def cmd_bench(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     d = mod.DEFAULT_SEQUENCE if args.what == "soak" else mod.DEFAULT
     pick = lambda v, default: default if v is None else v  # noqa: E731
+    # a generated sequence's seed: --seed, else `--set source.synth_seed=S` (the key a synth:
+    # source of `rgs-edge run` reads), else the benchmark's own
+    seed = pick(args.seed, cfg.source.synth_seed if cfg.source.synth_seed != SourceConfig().synth_seed else d.seed)
     gen = Generated(pick(args.variant, d.variant), d.frames if args.what == "soak" else pick(args.frames, d.frames),
-                    pick(args.seed, d.seed), pick(args.width, d.width), pick(args.height, d.height))
+                    seed, pick(args.width, d.width), pick(args.height, d.height))
     kw = {"n_frames": pick(args.frames, mod.SOAK_FRAMES)} if args.what == "soak" else {}
     if args.what == "pipeline" and args.runs:
         kw["runs"] = tuple(k.strip() for k in args.runs.split(",") if k.strip())

@@ -228,6 +228,20 @@ def test_bench_takes_the_generator_options_and_prints_its_figures(tmp_path, caps
     assert (tmp_path / "pipeline" / "bench_pipeline.json").is_file()
 
 
+@pytest.mark.parametrize("argv,seed", [(["--set", "source.synth_seed=5"], 5), (["--seed", "4", "--set", "source.synth_seed=5"], 4),
+                                       ([], 0)])
+def test_bench_seed_from_the_synth_seed_key(tmp_path, monkeypatch, capsys, argv, seed):
+    """`--set source.synth_seed=S` picks the generated sequence's seed (as it does for a synth:
+    source of `rgs-edge run`); --seed wins over it."""
+    import rgs_edge.eval.bench.pipeline as bp
+
+    seen = {}
+    monkeypatch.setattr(bp, "bench_pipeline", lambda cfg, out, source=None, gen=None, **kw: seen.setdefault("gen", gen))
+    monkeypatch.setattr(bp, "format_pipeline", lambda res: "ok")
+    assert main(["bench", "pipeline", "--source", "synth:people", "--frames", "8", "--out", str(tmp_path)] + argv) == 0
+    assert seen["gen"].seed == seed and seen["gen"].frames == 8
+
+
 def test_bench_with_a_source_it_cannot_score_is_exit_2(tmp_path, capsys):
     rc = main(["bench", "ablation", "--source", "oakd", "--out", str(tmp_path)])
     assert rc == 2 and "tum:DIR or bonn:DIR" in capsys.readouterr().err

@@ -69,6 +69,11 @@ class PipelineRun:
     ate_rmse_cm: float | None
     recall_pooled: float | None
     out_dir: str
+    # where latency accumulates: per stage, wall ms an item waited in the ring before the stage
+    # took it and ms the stage ran on it (p50, p99 each)
+    stage_wait_ms: dict[str, dict[str, float]] = field(default_factory=dict)
+    stage_run_ms: dict[str, dict[str, float]] = field(default_factory=dict)
+    drops: dict[str, int] = field(default_factory=dict)  # frames dropped, by ring or stage:stale
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,11 +173,14 @@ def pipeline_run(cfg, kind: str, source_spec: str, out: Path, frames: int,
     rep = json.loads((out / "report.json").read_text())
     lat = rep["latency_ms"]
     n = max(1, summary.frames_processed)
-    stage_cpu, stage_p50 = {}, {}
+    stage_cpu, stage_p50, stage_wait, stage_run = {}, {}, {}, {}
     for name, st in lat["stages"].items():
         if st.get("cpu"):
             stage_cpu[name] = st["cpu"]["mean"] * st["cpu"]["count"] / n
         stage_p50[name] = st["run"]["p50"]
+        stage_run[name] = {k: st["run"][k] for k in ("p50", "p99")}
+        if st.get("wait"):
+            stage_wait[name] = {k: st["wait"][k] for k in ("p50", "p99")}
     spans = {name: sp["cpu_ms_per_item"] for name, sp in (lat.get("spans") or {}).items()}
     ate = recall = None
     if seq_dir is not None and (seq_dir / "groundtruth.txt").is_file() and summary.frames_tracked:
@@ -185,7 +193,8 @@ def pipeline_run(cfg, kind: str, source_spec: str, out: Path, frames: int,
     e2e = lat["end_to_end"]
     return PipelineRun(kind, summary.frames_processed, summary.frames_dropped, rep["throughput"]["fps"],
                        rep["throughput"]["fps_wall"], proc_cpu, stage_cpu, stage_p50, spans,
-                       {k: e2e.get(k) for k in ("p50", "p99", "max")}, ate, recall, str(out))
+                       {k: e2e.get(k) for k in ("p50", "p99", "max")}, ate, recall, str(out), stage_wait,
+                       stage_run, dict(rep.get("drops") or {}))
 
 
 def tracker_alone(cfg, source_spec: str, masks_dir: Path, frames: int) -> TrackerAlone:
@@ -286,6 +295,16 @@ def format_pipeline(res: PipelineBenchResult) -> str:
         lines += ["", f"[{r.kind}] thread CPU ms per frame by stage, and wall p50 ms per item:"]
         for name in r.stage_p50_ms:
             lines.append(f"  {name:22s} CPU {_f(r.stage_cpu_ms.get(name), '7.2f')}   p50 {_f(r.stage_p50_ms[name], '7.2f')}")
+        if r.kind == "realtime" and r.stage_wait_ms:
+            lines.append(f"  where end-to-end latency accumulates (wall ms p50 / p99): waiting in the ring, "
+                         f"then running")
+            for name, w in r.stage_wait_ms.items():
+                run = r.stage_run_ms.get(name, {})
+                lines.append(f"    {name:20s} wait {_f(w.get('p50'), '7.1f')} / {_f(w.get('p99'), '7.1f')}   run "
+                             f"{_f(run.get('p50'), '7.1f')} / {_f(run.get('p99'), '7.1f')}")
+            drops = ", ".join(f"{k} {v}" for k, v in sorted(r.drops.items())) or "none"
+            lines.append(f"  frames dropped ({r.dropped} of {r.frames + r.dropped}; frame rings drop the oldest, "
+                         f"a stage drops a frame older than runtime.max_frame_age_ms): {drops}")
         parts = {n: v for n, v in r.span_cpu_ms.items() if n.split(".")[0] in ("perception", "tracker")}
         if parts:
             lines.append(f"  inside (thread CPU ms per item of the stage):")

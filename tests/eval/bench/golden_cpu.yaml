@@ -23,6 +23,9 @@ perception:
 tracker:
   local_ba:
     mode: inline
+    # every LM step, as the BA of the golden commits ran (no early stop): the figures pin the
+    # solver's arithmetic; the early stop's effect on ATE is bench tracker's / pipeline's to show
+    converged_rel: 0.0
 restoration:
   enabled: false
 mapper:

@@ -35,6 +35,19 @@ def test_one_run_measures_decode_pipeline_and_tracker_alone(seq, tmp_path):
     assert (tmp_path / "bench_pipeline.json").is_file()
 
 
+def test_realtime_run_says_where_latency_accumulates_and_counts_drops(seq, tmp_path):
+    cfg = load_config("cpu", ["profiling.plots=false", "perception.detector=none",
+                              "perception.combine=class"])
+    res = bench_pipeline(cfg, tmp_path, source=f"tum:{seq}", gen=Generated("people", 12, 3), runs=("realtime",))
+    (rt,) = res.runs
+    assert rt.kind == "realtime" and rt.frames + rt.dropped == 12
+    assert sum(rt.drops.values()) == rt.dropped
+    assert "tracker" in rt.stage_wait_ms and set(rt.stage_wait_ms) <= set(rt.stage_run_ms)
+    assert all(v["p99"] >= v["p50"] >= 0 for v in rt.stage_wait_ms.values())
+    text = format_pipeline(res)
+    assert "where end-to-end latency accumulates" in text and f"frames dropped ({rt.dropped} of 12" in text
+
+
 def test_run_kinds_set_what_they_say():
     cfg = load_config("cpu")
     rt = run_config(cfg, "realtime")

@@ -50,7 +50,8 @@ ALONE_AT_09BF4BA = {
 # these figures (recorded from this commit's bench_tracker_alone).
 ALONE_THIN_NOW = {"ours": (0.5477803513579318, 30), "opencv": (1.719599781467357, 30)}
 
-INLINE_BA = TrackerConfig(local_ba=dataclasses.replace(TrackerConfig().local_ba, mode="inline"))
+# every LM step, as the BA of 09bf4ba ran (local_ba.converged_rel 0: no early stop)
+INLINE_BA = TrackerConfig(local_ba=dataclasses.replace(TrackerConfig().local_ba, mode="inline", converged_rel=0.0))
 
 
 @pytest.mark.slow
