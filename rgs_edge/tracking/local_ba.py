@@ -4,7 +4,8 @@ Unknowns: the window's keyframe poses (left twists on their current T_cw) and th
 observe; keyframes outside the window that see those points enter fixed, as in ORB-SLAM's
 LocalBundleAdjustment (if there are none, the window's oldest keyframe fixes the gauge).
 Residuals are pose_opt's whitened reprojection + virtual-disparity terms with a Huber kernel,
-analytic Jacobians. Solver: LM on the Schur complement, numpy only. scipy's least_squares
+analytic Jacobians. Solver: LM on the Schur complement; the per-observation passes (cost,
+normal equations) compiled with numba (ba_kernels.py), the reduced system in numpy. scipy's least_squares
 ('trf' + 'lsmr', sparse analytic Jacobian) was tried first and took ~1 s per keyframe on this
 CPU (lsmr needs hundreds of iterations on BA's conditioning); the Schur LM takes tens of ms.
 No g2o/GTSAM: no extra native dependency to build on the Jetson for a problem this small.
@@ -17,10 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scipy.sparse import csr_matrix
-
 from rgs_edge.core.geometry import se3_exp
-from rgs_edge.tracking import guards
+from rgs_edge.tracking import ba_kernels, guards
 from rgs_edge.tracking.config import TrackerConfig
 from rgs_edge.tracking.local_map import KeyframeData, MapPoints, alive_indices
 from rgs_edge.tracking.pose_opt import Observations, _jacobian, _residuals
@@ -65,31 +64,6 @@ def _robust_cost(r: np.ndarray, delta: np.ndarray) -> tuple[float, np.ndarray]:
     return float(cost.sum()), w
 
 
-def _indicator(idx: np.ndarray, n: int) -> csr_matrix:
-    """(n, O) 0/1 matrix grouping O observations by idx (O,): built once per solve, reused."""
-    return csr_matrix((np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size))
-
-
-def _block_sum(ind: csr_matrix, vals: np.ndarray) -> np.ndarray:
-    """Sum per-observation blocks vals (O,...) into the groups of ind (n, O) -> (n,...)."""
-    flat = vals.reshape(vals.shape[0], -1)
-    return np.asarray(ind @ flat).reshape((ind.shape[0],) + vals.shape[1:])
-
-
-def _dense_index(fcam: np.ndarray, fpt: np.ndarray, n_pts: int) -> np.ndarray:
-    """(F,6,3) flat indices of each free observation's H_cp block in the dense (6 nf, 3 P)
-    camera-by-point matrix (row 6 cam + i, column 3 pt + j)."""
-    i = np.arange(6)[None, :, None]
-    j = np.arange(3)[None, None, :]
-    return ((fcam[:, None, None] * 6 + i) * n_pts + fpt[:, None, None]) * 3 + j
-
-
-def _scatter_dense(flat_idx: np.ndarray, blocks: np.ndarray, nf: int, n_pts: int) -> np.ndarray:
-    """Blocks (F,6,3) summed into the dense (6 nf, 3 P) matrix at flat_idx (a keyframe that
-    observes a point twice adds both)."""
-    return np.bincount(flat_idx.ravel(), weights=blocks.ravel(), minlength=18 * nf * n_pts).reshape(6 * nf, 3 * n_pts)
-
-
 def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, iterations: int,
              converged_rel: float = 0.0):
     """Levenberg-Marquardt with the Schur complement on the (few) poses.
@@ -98,7 +72,8 @@ def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, itera
     block by block). The free poses' coupling to the points, H_cp, is held dense as a
     (6 nf, 3 P) matrix (nf <= the window, a few thousand points: well under a MB), so the
     reduced camera system S = H_cc - H_cp H_pp^-1 H_cp^T is one matrix product instead of a
-    sum over every pair of observations of the same point.
+    sum over every pair of observations of the same point. The observation passes are
+    ba_kernels' (compiled, GIL released).
     delta (O,) Huber thresholds. Stops after `iterations` accepted steps, or earlier once a
     step changes nothing (|dp| < 1e-6 m and |dc| < 1e-7) or lowers the robust cost by less
     than the share converged_rel of it (0 = never on that test).
@@ -107,28 +82,26 @@ def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, itera
     T, p_w = prob.T_cw0.copy(), prob.p_w0.copy()
     C, P = T.shape[0], p_w.shape[0]
     free = np.flatnonzero(prob.free)
-    fpos = np.full(C, -1)
+    fpos = np.full(C, -1, np.int64)
     fpos[free] = np.arange(free.size)
     nf = free.size
-    fo = np.flatnonzero(fpos[prob.cam] >= 0)  # observations made by a free pose
-    fcam, fpt = fpos[prob.cam[fo]], prob.pt[fo]
-    # the grouping matrices and scatter indices depend on the structure only: once per solve
-    I_pt, I_cam = _indicator(prob.pt, P), _indicator(fcam, nf)
-    didx = _dense_index(fcam, fpt, P)
-    r, J_x, J_p = _linearise(T, p_w, prob, K, bf)
-    cost, w = _robust_cost(r, delta)
+    # the observation passes run compiled (ba_kernels.py); contiguous typed inputs once per solve
+    cam, pt = (np.ascontiguousarray(a, np.int64) for a in (prob.cam, prob.pt))
+    uv, depth, inv_sigma, dlt = (np.ascontiguousarray(a, np.float64)
+                                 for a in (prob.uv, prob.depth_m, prob.inv_sigma, delta))
+    Kf = np.ascontiguousarray(K, np.float64)
+    bf = float(bf)
+    obs = (cam, pt, uv, depth, inv_sigma, Kf, bf, dlt)
+    chi2, chi2_new = np.empty(cam.size), np.empty(cam.size)
+    cost = ba_kernels.robust_cost(T, p_w, *obs, chi2)
     lam = 1e-3
-    tr = (0, 2, 1)
     eye3, eye6 = np.eye(3), np.eye(6)
+    H_pp, g_p = np.empty((P, 3, 3)), np.empty((P, 3))
+    H_cc, g_c, W = np.empty((nf, 6, 6)), np.empty((nf, 6)), np.empty((6 * nf, 3 * P))
     for _ in range(iterations):
-        JpT_w = J_p.transpose(tr) * w[:, None, None]
-        H_pp = _block_sum(I_pt, JpT_w @ J_p)
-        g_p = _block_sum(I_pt, (JpT_w @ r[:, :, None])[:, :, 0])
-        J_xf = np.take(J_x, fo, axis=0)
-        JxT_w = J_xf.transpose(tr) * w[fo, None, None]
-        H_cc = _block_sum(I_cam, JxT_w @ J_xf)
-        g_c = _block_sum(I_cam, (JxT_w @ np.take(r, fo, axis=0)[:, :, None])[:, :, 0])
-        W = _scatter_dense(didx, JxT_w @ np.take(J_p, fo, axis=0), nf, P) if nf else None  # H_cp, (6nf, 3P)
+        for a in (H_pp, g_p, H_cc, g_c, W):
+            a.fill(0.0)
+        ba_kernels.normal_equations(T, p_w, *obs, fpos, H_pp, g_p, H_cc, g_c, W)  # W = H_cp (6nf, 3P)
         cost_before = cost
         while True:
             Hpp_d = H_pp + lam * np.einsum("pii->pi", H_pp)[:, :, None] * eye3 + 1e-9 * eye3
@@ -145,7 +118,7 @@ def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, itera
                 try:
                     dc = np.linalg.solve(S + 1e-9 * np.eye(6 * nf), b).reshape(nf, 6)
                 except np.linalg.LinAlgError:
-                    return T, p_w, (r**2).sum(1)
+                    return T, p_w, chi2
                 rhs = -g_p - (W.T @ dc.ravel()).reshape(P, 3)
             else:
                 rhs = -g_p
@@ -154,20 +127,20 @@ def solve_ba(prob: BAProblem, K: np.ndarray, bf: float, delta: np.ndarray, itera
             for j, c in enumerate(free):
                 T_new[c] = se3_exp(dc[j]) @ T[c]
             p_new = p_w + dp
-            r_new, Jx_new, Jp_new = _linearise(T_new, p_new, prob, K, bf)
-            cost_new, w_new = _robust_cost(r_new, delta)
+            cost_new = ba_kernels.robust_cost(T_new, p_new, *obs, chi2_new)
             if cost_new < cost:
-                T, p_w, r, J_x, J_p, cost, w = T_new, p_new, r_new, Jx_new, Jp_new, cost_new, w_new
+                T, p_w, cost = T_new, p_new, cost_new
+                chi2, chi2_new = chi2_new, chi2
                 lam = max(lam / 3.0, 1e-7)
                 break
             lam *= 4.0
             if lam > 1e4:
-                return T, p_w, (r**2).sum(1)
+                return T, p_w, chi2
         if np.abs(dp).max(initial=0) < 1e-6 and np.abs(dc).max(initial=0) < 1e-7:
             break
         if cost_before - cost < converged_rel * cost_before:
             break
-    return T, p_w, (r**2).sum(1)
+    return T, p_w, chi2
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,7 +29,7 @@ from rgs_edge.core.geometry import invert_T, project, rotation_angle_deg
 from rgs_edge.core.spans import span
 from rgs_edge.core.types import Frame, Intrinsics, Mask, Pose, TrackResult, TrackState
 from rgs_edge.errors import ShapeError
-from rgs_edge.tracking import guards
+from rgs_edge.tracking import ba_kernels, guards
 from rgs_edge.tracking.config import TrackerConfig
 from rgs_edge.tracking.features import Features, OrbExtractor, keyframe_keypoints
 from rgs_edge.tracking.keyframe_policy import KeyframeStats, need_keyframe
@@ -61,6 +61,8 @@ class OrbTracker:
         # the local mapping thread (thread mode; it also scores loop candidates then)
         self._ba_worker = (LocalBAWorker(self.K, nice=cfg.local_ba.thread_nice)
                            if cfg.local_ba.mode == "thread" else None)
+        if cfg.local_ba.enabled:
+            ba_kernels.warm()  # compile/load now, not at the first keyframe
         self.reset()
 
     # ------------------------------------------------------------------ public API

@@ -124,13 +124,14 @@ def test_dense_schur_solver_equals_the_pair_sum_solver(seed, n_fixed):
 
 def test_solve_ba_stops_once_a_step_gains_nothing(monkeypatch):
     """converged_rel ends the run when a step lowers the robust cost by less than that share:
-    fewer linearisations, and a cost within that share of the full run's."""
-    import rgs_edge.tracking.local_ba as lba
+    fewer linearisations (normal-equation passes), and a cost within that share of the full run's."""
+    from rgs_edge.tracking import ba_kernels
 
     prob, delta = _noisy_window(6)
     calls = []
-    real = lba._linearise
-    monkeypatch.setattr(lba, "_linearise", lambda *a: calls.append(1) or real(*a))
+    real_ne = ba_kernels.normal_equations
+    monkeypatch.setattr(ba_kernels, "normal_equations", lambda *a: calls.append(1) or real_ne(*a))
+    real = _linearise
     T_all, p_all, _ = solve_ba(prob, K, 131.25, delta, 8, converged_rel=0.0)
     n_all = len(calls)
     calls.clear()
