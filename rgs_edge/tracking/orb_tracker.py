@@ -466,8 +466,11 @@ class OrbTracker:
         if self.cfg.local_ba.enabled and len(self.kfs) >= 2:
             if self.cfg.local_ba.mode == "inline":
                 with span("tracker.ba"):
-                    if run_local_ba(self.kfs, self.points, self.K, self.cfg) < 0:
+                    n_obs = run_local_ba(self.kfs, self.points, self.K, self.cfg)
+                    if n_obs < 0:
                         self.n_ba_rejected += 1
+                    elif n_obs > 0:
+                        self.n_ba_applied += 1
             else:
                 self._ba_pending = True  # the newest window is due; submitted now or when the worker frees
                 self._submit_ba()
