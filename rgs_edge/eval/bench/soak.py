@@ -3,8 +3,9 @@
 A short generated sequence (small frames) replayed back and forth (continuous motion, fresh frame
 ids and timestamps); prints the RSS after warm-up, its growth to the end, the tracker's keyframes kept and culled,
 its loop closures made and refused by its guards, and the throughput figures (throughput against 1/max(stage service time) and the sequential bound).
-`--frames 50000` is the long soak (mapping off: the cpu profile's default; elsewhere add
---set mapper.enabled=false).
+Mapping and restoration are off (the soak measures the tracker's upkeep over a long run; the
+mapper's own growth is bounded by its Gaussian cap, `rgs-edge bench mapper`); `--set
+mapper.enabled=true restoration.enabled=true` puts them back. `--frames 50000` is the long soak.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ WARMUP_FRACTION = 0.1
 DEFAULT_SEQUENCE = Generated("static", frames=60, seed=0, width=160, height=120)
 TRACKER_COUNTS = ("keyframes", "keyframes_culled", "map_points", "loop_closures", "loop_closures_rejected",
                   "ba_applied", "ba_rejected", "poses_rejected")
-# Applied before the user's --set: RSS samples twice a second over a long run.
-DEFAULT_SETS = ["profiling.sample_period_s=0.5"]
+# Applied before the user's --set: RSS samples twice a second over a long run; mapping off.
+DEFAULT_SETS = ["profiling.sample_period_s=0.5", "mapper.enabled=false", "restoration.enabled=false"]
 
 
 class PingPongSource:
@@ -139,6 +140,7 @@ class SoakBench:
     rss: dict  # rss_growth's figures (MB)
     report: dict  # the run's report.json
     tracker: dict  # the run's tracker counts named in TRACKER_COUNTS (None where a tracker has none)
+    mapping: bool = False  # the mapper ran
 
 
 def bench_soak(cfg, out: Path, n_frames: int = SOAK_FRAMES, source: str | None = None,
@@ -160,8 +162,9 @@ def bench_soak(cfg, out: Path, n_frames: int = SOAK_FRAMES, source: str | None =
     # what the tracker's guards did over the run (loop closures made / refused, BA refused)
     tc = json.loads((run_dir / "run.json").read_text()).get("counts", {}).get("tracker_counts", {})
     res = SoakBench(summary.frames_processed, round(summary.wall_s, 1), source_spec, rss, read_report(run_dir),
-                    {k: tc.get(k) for k in TRACKER_COUNTS})
+                    {k: tc.get(k) for k in TRACKER_COUNTS}, mapping=bool(cfg.mapper.enabled))
     atomic_write_json(out / "soak.json", {"frames": res.frames, "wall_s": res.wall_s, "source": res.source,
+                                          "mapping": res.mapping,
                                           **res.rss, **res.tracker})
     return res
 
@@ -171,7 +174,8 @@ def format_soak(res: SoakBench) -> str:
         return "-" if v is None else f"{v:.1f}"
     r, t = res.rss, res.tracker
     return "\n".join([
-        f"soak: {res.frames} frames in {res.wall_s} s ({res.source}, replayed back and forth)",
+        f"soak: {res.frames} frames in {res.wall_s} s ({res.source}, replayed back and forth; "
+        f"mapping {'on' if res.mapping else 'off'})",
         f"RSS start                  {f(r['rss_start_mb'])} MB",
         f"RSS after warm-up ({int(WARMUP_FRACTION * 100)} %)    {f(r['rss_after_warmup_mb'])} MB",
         f"RSS max after warm-up      {f(r['rss_max_after_warmup_mb'])} MB",
