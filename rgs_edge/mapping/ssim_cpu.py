@@ -2,8 +2,7 @@
 
 The same sums as the torch version (a separable Gaussian window, vertical pass then horizontal
 pass, zero padding, over the five local moments of every channel), with the moments of all
-channels interleaved per pixel so each pass is one contiguous multiply-add loop over a row that
-LLVM vectorises. Backward: SSIM depends on the image only through the blurred moments
+channels interleaved per pixel so one separable filter call blurs all of them. Backward: SSIM depends on the image only through the blurred moments
 mu_x = G x, E[x^2] = G x^2, E[xy] = G xy, so dL/dx = G dL/dmu_x + 2 x G dL/dE[x^2] + y G dL/dE[xy]
 (the zero-padded symmetric window is its own adjoint): three blurred maps per channel instead
 of autograd's graph through two grouped convolutions and the elementwise formula.
@@ -12,6 +11,7 @@ Gradients flow to the first image only (the render); the target is a constant.
 
 from __future__ import annotations
 
+import cv2
 import numba
 import numpy as np
 import torch
@@ -19,50 +19,23 @@ import torch
 from rgs_edge.errors import ShapeError
 
 _JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
-# The blur may fuse multiply-adds (its sums differ from torch's conv by float rounding only).
-_JIT_BLUR = dict(nogil=True, cache=True, fastmath=True, error_model="numpy")
 C1 = np.float32(0.01**2)
 C2 = np.float32(0.03**2)
 
 
-@numba.njit(**_JIT_BLUR)
-def _blur(src, g, k):
-    """src (H, W*k) f32: k interleaved channels per pixel -> (H, W*k), each channel filtered
-    with g (size odd) along rows, then along columns, zero padding ('same' size)."""
+def _blur(src: np.ndarray, g: np.ndarray, k: int) -> np.ndarray:
+    """src (H, W*k) f32: k interleaved channels per pixel -> (H, W*k), each channel filtered with
+    g (size odd) along rows and along columns, zero padding ('same' size). OpenCV's separable
+    filter (SIMD rows, the caller's thread; cv2.setNumThreads is the profile's): a written-out
+    numba blur did not vectorise its tap loops and cost ~1.4x as much."""
     h, wk = src.shape
-    r = g.shape[0] // 2
-    tmp = np.zeros_like(src)
-    for i in range(h):
-        trow = tmp[i]
-        for t in range(g.shape[0]):
-            ii = i + t - r
-            if ii < 0 or ii >= h:
-                continue
-            w = g[t]
-            srow = src[ii]
-            for q in range(wk):
-                trow[q] += w * srow[q]
-    dst = np.zeros_like(src)
-    for i in range(h):
-        drow = dst[i]
-        trow = tmp[i]
-        for t in range(g.shape[0]):
-            s = (t - r) * k
-            w = g[t]
-            q0 = max(0, -s)
-            q1 = min(wk, wk - s)
-            # 1D views of the two rows: the loop then vectorises (no aliasing checks on 2D indexing)
-            a = drow[q0:q1]
-            b = trow[q0 + s:q1 + s]
-            for q in range(q1 - q0):
-                a[q] += w * b[q]
-    return dst
+    out = cv2.sepFilter2D(src.reshape(h, wk // k, k), cv2.CV_32F, g, g, borderType=cv2.BORDER_CONSTANT)
+    return out.reshape(h, wk)
 
 
 @numba.njit(**_JIT)
-def ssim_forward(x, y, g):
-    """x, y (H,W,C) f32, g window (size,) f32 -> (ssim (H,W) mean over channels,
-    moments (H, W*5C): per pixel mu_x, mu_y, E[x^2], E[y^2], E[xy] of every channel)."""
+def _moments_in(x, y):
+    """x, y (H,W,C) f32 -> (H, W*5C): per pixel x, y, x^2, y^2, xy of every channel."""
     h, w, c = x.shape
     k = 5 * c
     st = np.empty((h, w * k), np.float32)
@@ -77,7 +50,13 @@ def ssim_forward(x, y, g):
                 st[i, o + 2 * c + ch] = a * a
                 st[i, o + 3 * c + ch] = b * b
                 st[i, o + 4 * c + ch] = a * b
-    m = _blur(st, g, k)
+    return st
+
+
+@numba.njit(**_JIT)
+def _ssim_from_moments(m, h, w, c):
+    """Blurred moments m (H, W*5C) -> SSIM (H,W), mean over channels."""
+    k = 5 * c
     out = np.empty((h, w), np.float32)
     for i in range(h):
         for j in range(w):
@@ -91,13 +70,21 @@ def ssim_forward(x, y, g):
                 sxy = m[i, o + 4 * c + ch] - mx * my
                 acc += ((2 * mx * my + C1) * (2 * sxy + C2)) / ((mx * mx + my * my + C1) * (sxx + syy + C2))
             out[i, j] = acc / c
-    return out, m
+    return out
+
+
+def ssim_forward(x: np.ndarray, y: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x, y (H,W,C) f32, g window (size,) f32 -> (ssim (H,W) mean over channels,
+    moments (H, W*5C): per pixel mu_x, mu_y, E[x^2], E[y^2], E[xy] of every channel)."""
+    h, w, c = x.shape
+    m = _blur(_moments_in(x, y), g, 5 * c)
+    return _ssim_from_moments(m, h, w, c), m
 
 
 @numba.njit(**_JIT)
-def ssim_backward(x, y, m, g, d_out):
-    """d_out (H,W) = dL/dssim -> dL/dx (H,W,C) f32 (x, y, moments m as in ssim_forward)."""
-    h, w, c = x.shape
+def _grad_moments(m, d_out, h, w, c):
+    """dL/d(mu_x, E[x^2], E[xy]) per pixel and channel (H, W*3C) from the blurred moments m and
+    d_out (H,W) = dL/dssim."""
     k5 = 5 * c
     k3 = 3 * c
     gm = np.empty((h, w * k3), np.float32)
@@ -123,7 +110,14 @@ def ssim_backward(x, y, m, g, d_out):
                 gm[i, p + ch] = gs * (2 * my * (a2 - a1) / d + 2 * mx * s * (1 / b2 - 1 / b1))
                 gm[i, p + c + ch] = -gs * s / b2
                 gm[i, p + 2 * c + ch] = gs * 2 * a1 / d
-    b = _blur(gm, g, k3)
+    return gm
+
+
+@numba.njit(**_JIT)
+def _grad_image(x, y, b):
+    """Blurred moment gradients b (H, W*3C) -> dL/dx (H,W,C)."""
+    h, w, c = x.shape
+    k3 = 3 * c
     dx = np.empty((h, w, c), np.float32)
     for i in range(h):
         for j in range(w):
@@ -131,6 +125,12 @@ def ssim_backward(x, y, m, g, d_out):
             for ch in range(c):
                 dx[i, j, ch] = b[i, p + ch] + 2 * x[i, j, ch] * b[i, p + c + ch] + y[i, j, ch] * b[i, p + 2 * c + ch]
     return dx
+
+
+def ssim_backward(x: np.ndarray, y: np.ndarray, m: np.ndarray, g: np.ndarray, d_out: np.ndarray) -> np.ndarray:
+    """d_out (H,W) = dL/dssim -> dL/dx (H,W,C) f32 (x, y, moments m as in ssim_forward)."""
+    h, w, c = x.shape
+    return _grad_image(x, y, _blur(_grad_moments(m, d_out, h, w, c), g, 3 * c))
 
 
 class _SSIM(torch.autograd.Function):
