@@ -1,8 +1,10 @@
 """Mapper step time, torch reference against the cpu backend, side by side in one run.
 
-For each resolution: a map is built once with the cpu backend from the same keyframes of a
-generated sequence (ground-truth poses, the profile's seeding and budget), then both backends
-run the same optimisation steps (render + loss + backward + optimiser step, no density
+One map is built with the cpu backend at the largest resolution from keyframes of a generated
+sequence (ground-truth poses, the profile's losses and learning rates; seeds on a denser depth
+grid than the profile's, `seed_stride`, so the map holds as many Gaussians as the running mapper
+near its cap, ~20-30k: a bench of a small map would time fixed costs, not the rasterizer). At
+each resolution both backends then run the same optimisation steps (render + loss + backward + optimiser step, no density
 control) from copies of that map, with the same view order and the same thread count
 (torch.set_num_threads for torch, mapper.threads for cpu). Step time is measured as process
 CPU time (every thread of the process: fair to both, and robust to other load on a shared
@@ -109,27 +111,33 @@ def _psnr(m) -> float:
 
 
 def bench_mapper_steps(cfg, sequence: str, *, scales: tuple[float, ...] = (0.25, 0.5), n_keyframes: int = 6,
-                       keyframe_every: int = 8, iterations_per_kf: int = 10, n_steps: int = 12
-                       ) -> MapperStepsResult:
-    """cfg: RunConfig (its mapper section: seeding, losses, lr, threads, tile sizes). The map is
-    built from n_keyframes keyframes (every keyframe_every-th frame), iterations_per_kf cpu steps
-    each; then n_steps timed steps per backend (the first one of each is not timed: warm-up)."""
+                       keyframe_every: int = 8, iterations_per_kf: int = 10, n_steps: int = 12,
+                       seed_stride: int = 2) -> MapperStepsResult:
+    """cfg: RunConfig (its mapper section: losses, lr, threads, tile sizes). The map is built once
+    at max(scales) from n_keyframes keyframes (every keyframe_every-th frame), seeded every
+    seed_stride mapping pixels, iterations_per_kf cpu steps each; every resolution then times
+    n_steps steps per backend on copies of it (the first one of each is not timed: warm-up)."""
     kfs = _keyframes(sequence, cfg, n_keyframes, keyframe_every)
     threads = cfg.mapper.threads if cfg.mapper.threads > 0 else torch.get_num_threads()
     rows: list[StepRow] = []
     torch_threads0 = torch.get_num_threads()
+    dense = dataclasses.replace(cfg.mapper, seed_points=dataclasses.replace(cfg.mapper.seed_points,
+                                                                            stride=seed_stride))
     try:
         torch.set_num_threads(threads)
+        builder = _mapper(dense, "cpu", max(scales))
+        for kf in kfs:
+            builder.insert_keyframe(kf)
+            for _ in range(iterations_per_kf):
+                builder.step()
+        snap = builder.gaussians()  # world frame: the same map at every resolution
         for scale in scales:
-            builder = _mapper(cfg.mapper, "cpu", scale)
+            views = _mapper(cfg.mapper, "cpu", scale)  # the keyframes' views at this resolution
             for kf in kfs:
-                builder.insert_keyframe(kf)
-                for _ in range(iterations_per_kf):
-                    builder.step()
-            snap = builder.gaussians()
+                views.insert_keyframe(kf)
             for backend in BACKENDS:
                 m = _mapper(cfg.mapper, backend, scale)
-                m.views, m.intr, m.scene_extent = builder.views, builder.intr, builder.scene_extent
+                m.views, m.intr, m.scene_extent = views.views, views.intr, builder.scene_extent
                 m.opt.edit(None, snap)  # a fresh copy of the same map for each backend
                 m.stats = GradStats.zeros(len(m.opt), m.device)
                 m.rng = np.random.default_rng(0)
