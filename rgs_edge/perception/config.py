@@ -47,6 +47,10 @@ class SelfieConfig:
     threshold: float = 0.2
     # Drop connected person blobs smaller than this (px at full resolution); 0 = keep all.
     min_area_px: int = 200
+    # The mask is thresholded, cleaned and dilated on every post_step-th frame pixel, then
+    # upsampled: the model's 256 px across hold no detail finer than ~2.5 frame px at 640 wide,
+    # and the clean-up's labelling and dilation cost a quarter at step 2. 1 = full resolution.
+    post_step: int = 2
 
     def validate(self, path: str = "perception.detect.selfie") -> None:
         _check_fraction(path, "threshold", self.threshold)
@@ -100,6 +104,10 @@ class DetectConfig:
     # 0 = off.
     flush_min_fraction: float = 0.0
     flush_jump_m: float = 0.1
+    # Blobs touching the image edge are never dropped as flush: a person cut by the edge shows
+    # a limb or a shoulder that the segmenter covers only in part, its ring lies on the
+    # person's own body (level), and a missed person costs the tracker more than a masked poster.
+    flush_keep_border: bool = True
     selfie: SelfieConfig = SelfieConfig()
     yolo: YoloConfig = YoloConfig()
 

@@ -163,22 +163,29 @@ def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
 
 
 def drop_flush_blobs(mask: np.ndarray, depth_m: np.ndarray, jump_m: float, min_fraction: float,
-                     min_ring_px: int = 8, step: int = 4) -> tuple[np.ndarray, int]:
+                     min_ring_px: int = 8, step: int = 4, ring_px: float = 10.0,
+                     keep_border: bool = False) -> tuple[np.ndarray, int]:
     """mask (H,W) bool without the parts whose outline (outline_step_fraction, on the grid of
-    every `step`-th pixel: an outline needs no finer sampling) steps on less than min_fraction
+    every `step`-th pixel: an outline needs no finer sampling; its ring ring_px pixels of the
+    mask wide) steps on less than min_fraction
     of its ring while at least half of the ring is level with it: flush with what surrounds
     them, so a picture, not a body. Parts with fewer
     than min_ring_px ring samples (outline almost all at the image edge or without depth) are
-    kept: nothing says they are flat. -> (mask, parts dropped)."""
+    kept: nothing says they are flat. keep_border: parts that touch the image edge are kept too
+    (a person cut by the edge is seen as a limb or a shoulder that the segmenter often covers
+    only in part, so the ring lies on the person's own body, level with it). -> (mask, parts
+    dropped)."""
     if min_fraction <= 0 or not mask.any():
         return mask.copy(), 0
     check_array("flush mask", mask, (None, None), np.bool_)
     check_array("flush depth_m", depth_m, mask.shape, np.float32)
     s = max(1, int(step))
     m_s, d_s = np.ascontiguousarray(mask[::s, ::s]), np.ascontiguousarray(depth_m[::s, ::s])
-    lab, n_ring, n_step, n_level = outline_step_fraction(m_s, d_s, jump_m, ring_px=max(1, round(10 / s)))
+    lab, n_ring, n_step, n_level = outline_step_fraction(m_s, d_s, jump_m, ring_px=max(1, round(ring_px / s)))
     drop = (n_ring >= min_ring_px) & (n_step < min_fraction * n_ring) & (2 * n_level >= n_ring)
     drop[0] = False
+    if keep_border:
+        drop[np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])] = False
     if not drop.any():
         return mask.copy(), 0
     gone = drop[lab]

@@ -2,8 +2,8 @@
 
 Model contract (models/manifest.yaml): input `input` [1,H,W,3] RGB in 0..1 (NHWC; landscape
 H,W = 144,256), output [1,H,W,1] person probability. The frame is letterboxed (aspect kept) or
-stretched to the input, the probability mapped back to the frame, thresholded, cleaned of small
-blobs and dilated by perception.detect.dilate_px.
+stretched to the input, the probability mapped back to the frame, thresholded, cleaned of
+pictures (flush blobs) and small blobs and dilated by perception.detect.dilate_px.
 """
 
 from __future__ import annotations
@@ -15,11 +15,10 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array
-from rgs_edge.core.types import Frame, Mask
+from rgs_edge.core.types import Detection, Frame, Mask
 from rgs_edge.errors import ModelError
-from rgs_edge.perception.config import PerceptionConfig
-from rgs_edge.perception.masks import (Letterbox, blobs_kept, dilate, drop_flush_blobs, letterbox, remove_small,
-                                      unletterbox)
+from rgs_edge.perception.config import DetectConfig, PerceptionConfig
+from rgs_edge.perception.masks import Letterbox, blobs_kept, drop_flush_blobs, letterbox, unletterbox
 from rgs_edge.perception.session import ModelSession, check_finite, open_model
 
 log = logging.getLogger(__name__)
@@ -36,14 +35,35 @@ def selfie_preprocess(rgb: np.ndarray, in_w: int, in_h: int, mode: str) -> tuple
     return (img.astype(np.float32) * (1.0 / 255.0))[None], lb
 
 
-def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, frame_w: int, frame_h: int,
-                       threshold: float, min_area_px: int, dilate_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """prob_in (in_h,in_w) -> (dynamic (H,W) bool dilated, prob (H,W) float32) at frame size."""
+def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, depth_m: np.ndarray, cfg: DetectConfig
+                       ) -> tuple[np.ndarray, tuple[Detection, ...], int]:
+    """prob_in (in_h,in_w) person probability over the model input, depth_m (H,W) float32 of the
+    frame -> (dynamic (H,W) bool, thresholded, cleaned of flush and small blobs, dilated;
+    one Detection per kept blob, boxes in frame px; flush blobs dropped).
+
+    Works on the grid of every cfg.selfie.post_step-th frame pixel (areas, the dilation and the
+    flush check's ring scaled to it) and upsamples the result (nearest)."""
     check_array("selfie prob", prob_in, (None, None))
+    check_array("selfie depth_m", depth_m, (None, None), np.float32)
     in_h, in_w = prob_in.shape
-    prob = unletterbox(prob_in.astype(np.float32), lb, in_w, in_h, frame_w, frame_h)
-    mask = remove_small(prob > threshold, min_area_px)
-    return dilate(mask, dilate_px), prob
+    h, w = depth_m.shape
+    s = max(1, int(cfg.selfie.post_step))
+    hs, ws = -(-h // s), -(-w // s)
+    prob = unletterbox(prob_in.astype(np.float32), lb, in_w, in_h, ws, hs)
+    raw = prob > cfg.selfie.threshold
+    dropped = 0
+    if cfg.flush_min_fraction > 0:
+        depth_s = depth_m if s == 1 else np.ascontiguousarray(depth_m[::s, ::s])
+        raw, dropped = drop_flush_blobs(raw, depth_s, cfg.flush_jump_m, cfg.flush_min_fraction,
+                                        step=max(1, 4 // s), ring_px=10.0 / s, keep_border=cfg.flush_keep_border)
+    dyn, dets = blobs_kept(raw, prob, -(-cfg.selfie.min_area_px // (s * s)), round(cfg.dilate_px / s), "person", 0)
+    if s == 1:
+        return dyn, dets, dropped
+    dyn = cv2.resize(dyn.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).view(bool)
+    dets = tuple(Detection(d.class_id, d.class_name, d.score,
+                           tuple(float(min(lim, v * s)) for v, lim in zip(d.box_xyxy, (w, h, w, h))))
+                 for d in dets)
+    return dyn, dets, dropped
 
 
 class SelfieSegmenter:
@@ -87,15 +107,9 @@ class SelfieSegmenter:
         t1 = time.perf_counter_ns()
         prob_in = self._infer(x)
         t2 = time.perf_counter_ns()
-        h, w = frame.rgb.shape[:2]
-        prob = unletterbox(prob_in.astype(np.float32), lb, prob_in.shape[1], prob_in.shape[0], w, h)
-        raw = prob > self.cfg.detect.selfie.threshold
-        dc = self.cfg.detect
-        if dc.flush_min_fraction > 0:
-            raw, dropped = drop_flush_blobs(raw, frame.depth_m, dc.flush_jump_m, dc.flush_min_fraction)
-            if dropped:
-                self.counts["flush_blobs_dropped"] = self.counts.get("flush_blobs_dropped", 0) + dropped
-        dyn, dets = blobs_kept(raw, prob, self.cfg.detect.selfie.min_area_px, dc.dilate_px, "person", 0)
+        dyn, dets, dropped = selfie_postprocess(prob_in, lb, frame.depth_m, self.cfg.detect)
+        if dropped:
+            self.counts["flush_blobs_dropped"] = self.counts.get("flush_blobs_dropped", 0) + dropped
         t3 = time.perf_counter_ns()
         self.last_ms = {"pre": (t1 - t0) / 1e6, "infer": (t2 - t1) / 1e6, "post": (t3 - t2) / 1e6}
         return Mask(frame.frame_id, dyn, dets, "detector")

@@ -102,3 +102,20 @@ def test_regions_not_covered_keeps_only_what_the_fresh_mask_missed():
     assert got[25, 25] and got[40, 45] and not got[10, 10]
     assert np.count_nonzero(got) == 200
     assert (regions_not_covered(carried, fresh, 1.0) == carried).all()
+
+
+def test_a_person_cut_by_the_image_edge_and_covered_in_part_is_kept_with_keep_border():
+    # A body entering through the left edge, 1.8 m in front of the wall; the segmenter covers
+    # only its inner part, so the ring around its mask lies on the body itself (level).
+    depth = np.full((120, 160), 3.0, np.float32)
+    depth[20:120, 0:60] = 1.8
+    seen = np.zeros((120, 160), bool)
+    seen[40:120, 0:35] = True
+    _, dropped = drop_flush_blobs(seen, depth, 0.1, 0.15, step=2)
+    assert dropped == 1  # without the rule: flush, taken for a picture
+    kept, dropped = drop_flush_blobs(seen, depth, 0.1, 0.15, step=2, keep_border=True)
+    assert dropped == 0 and (kept == seen).all()
+    # a poster away from the edge still goes with the rule on
+    _, _, poster = _room()
+    kept, dropped = drop_flush_blobs(seen | poster, depth, 0.1, 0.15, step=2, keep_border=True)
+    assert dropped == 1 and kept[seen].all() and not (kept & poster).any()

@@ -98,25 +98,56 @@ def test_default_general_model_letterboxed_finds_the_whole_person_on_real_tum_fr
     assert recall > 0.95 and recall > recall_land and mask_iou(m.dynamic, gt) > 0.4
 
 
-def test_postprocess_maps_back_threshold_and_dilation():
+def _post(prob, lb, thr, min_area, dilate_px, step=1, depth=None):
+    cfg = DetectConfig(dilate_px=dilate_px, flush_min_fraction=0.15, selfie=SelfieConfig(threshold=thr, min_area_px=min_area, post_step=step))
+    return selfie_postprocess(prob, lb, np.zeros((480, 640), np.float32) if depth is None else depth, cfg)
+
+
+@pytest.mark.parametrize("step", [1, 2])
+def test_postprocess_maps_back_threshold_and_dilation(step):
     # A synthetic probability map: a block in the model's input grid maps to the right frame pixels.
     prob = np.zeros((144, 256), np.float32)
     prob[36:108, 64:128] = 1.0  # rows 1/4..3/4, cols 1/4..1/2 of the input
     x, lb = selfie_preprocess(np.zeros((480, 640, 3), np.uint8), 256, 144, "stretch")
     assert x.shape == (1, 144, 256, 3) and x.dtype == np.float32
-    dyn, _ = selfie_postprocess(prob, lb, 640, 480, 0.5, 0, 0)
+    dyn, dets, _ = _post(prob, lb, 0.5, 0, 0, step)
     expect = np.zeros((480, 640), bool)
     expect[120:360, 160:320] = True
-    assert mask_iou(dyn, expect) > 0.97
-    dyn3, _ = selfie_postprocess(prob, lb, 640, 480, 0.5, 0, 3)
+    assert dyn.shape == (480, 640) and mask_iou(dyn, expect) > 0.97
+    assert len(dets) == 1 and np.allclose(dets[0].box_xyxy, (160, 120, 320, 360), atol=step + 1)
+    dyn3, _, _ = _post(prob, lb, 0.5, 0, 4, step)
     assert dyn3.sum() > dyn.sum() and (dyn3 | dyn).sum() == dyn3.sum()
     # Letterbox of 640x480 into 256x144: the frame occupies the central 192 columns.
     _, lb2 = selfie_preprocess(np.zeros((480, 640, 3), np.uint8), 256, 144, "letterbox")
     assert (lb2.pad_x, lb2.pad_y, lb2.width, lb2.height) == (32, 0, 192, 144)
     prob2 = np.zeros((144, 256), np.float32)
     prob2[:, 32:128] = 1.0  # left half of the frame
-    dyn2, _ = selfie_postprocess(prob2, lb2, 640, 480, 0.5, 0, 0)
+    dyn2, _, _ = _post(prob2, lb2, 0.5, 0, 0, step)
     assert abs(dyn2[:, :320].mean() - 1.0) < 0.02 and dyn2[:, 330:].sum() == 0
+
+
+def test_postprocess_on_the_coarse_grid_equals_full_resolution():
+    # A soft person-like blob, a small speck and a flush poster (depth level with its wall):
+    # the step-2 grid gives the full-resolution mask up to its outline, drops the same blobs.
+    from rgs_edge.perception.masks import unletterbox
+
+    yy, xx = np.mgrid[0:256, 0:256].astype(np.float32)
+    body = np.clip(1.2 - np.hypot((xx - 100) / 30, (yy - 120) / 60), 0, 1)
+    poster = np.zeros_like(body)
+    poster[150:200, 190:230] = 0.9
+    prob = np.maximum(body, poster)
+    prob[60:64, 200:204] = 0.9  # 10x10 frame px after the letterbox: under min_area_px
+    _, lb = selfie_preprocess(np.zeros((480, 640, 3), np.uint8), 256, 256, "letterbox")
+    depth = np.full((480, 640), 3.0, np.float32)  # the wall; the poster is flush with it
+    depth[unletterbox(body, lb, 256, 256, 640, 480) > 0.3] = 1.5  # the person stands in front
+    full, dets1, drop1 = _post(prob, lb, 0.3, 200, 10, 1, depth)
+    grid, dets2, drop2 = _post(prob, lb, 0.3, 200, 10, 2, depth)
+    poster_px = unletterbox(poster, lb, 256, 256, 640, 480) > 0.5
+    for m, dropped in ((full, drop1), (grid, drop2)):
+        assert dropped >= 1 and not (m & poster_px).any() and not m[:100, 480:540].any()  # poster, speck
+    assert len(dets1) == len(dets2) == 1  # the person
+    assert mask_iou(full, grid) > 0.98
+    assert np.allclose(dets1[0].box_xyxy, dets2[0].box_xyxy, atol=3)
 
 
 def test_nan_output_is_model_error(tmp_path):

@@ -8,6 +8,10 @@ runtime:
     blas: 1
 perception:
   detector: selfie
+  detect:
+    selfie:
+      # the clean-up at full resolution, as the golden commits ran it
+      post_step: 1
   schedule:
     every_n: 2
   session:
