@@ -78,11 +78,14 @@ class KeyframeData:
         """Mark culled and free what a culled keyframe no longer needs (its features and
         observations: the bulk of a keyframe's memory)."""
         self.culled = True
-        empty = np.zeros(0, np.int64)
-        self.feats = Features(np.zeros((0, 2)), empty, np.zeros(0, np.float32), np.zeros((0, 32), np.uint8),
-                              np.zeros(0))
-        self.point_ids = empty
-        self.tracked_ids = empty.copy()
+        # one shared empty set (zero-size arrays hold nothing to alias): a long run culls
+        # thousands of keyframes
+        self.feats = _NO_FEATURES
+        self.point_ids = self.tracked_ids = _NO_IDS
+
+
+_NO_IDS = np.zeros(0, np.int64)
+_NO_FEATURES = Features(np.zeros((0, 2)), _NO_IDS, np.zeros(0, np.float32), np.zeros((0, 32), np.uint8), np.zeros(0))
 
 
 def alive_indices(kfs: list[KeyframeData]) -> np.ndarray:

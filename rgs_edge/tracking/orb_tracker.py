@@ -32,6 +32,7 @@ from rgs_edge.errors import ShapeError
 from rgs_edge.tracking import ba_kernels, guards
 from rgs_edge.tracking.config import TrackerConfig
 from rgs_edge.tracking.features import Features, OrbExtractor, keyframe_keypoints
+from rgs_edge.tracking.frame_poses import FramePoses
 from rgs_edge.tracking.keyframe_policy import KeyframeStats, need_keyframe
 from rgs_edge.tracking.local_ba import (LocalBAJob, apply_local_ba, build_local_ba, job_problem, result_problem,
                                         run_local_ba)
@@ -80,8 +81,7 @@ class OrbTracker:
         self.n_loop_checks = 0  # loop scorings done on the worker (thread mode)
         self.points = MapPoints()
         self.kfs: list[KeyframeData] = []
-        self._frames: list[tuple[int, float, int, np.ndarray]] = []  # (frame_id, t, kf_idx, T_ref_c)
-        self._frames_of_kf: dict[int, list[int]] = {}  # kf idx -> positions in _frames anchored on it
+        self._frames = FramePoses()  # every tracked frame, relative to its reference keyframe
         self.n_kfs_culled = 0  # keyframes removed as redundant (kf_culling.py)
         self.n_points_compacted = 0  # times the point table was compacted
         self._T_cw_last: np.ndarray | None = None
@@ -132,7 +132,10 @@ class OrbTracker:
         a culled keyframe's frames were re-anchored on its parent). Waits for the local BA in
         flight first."""
         self.flush()
-        return [(fid, t, Pose(self.kfs[k].T_wc @ T_ref_c)) for fid, t, k, T_ref_c in self._frames]
+        if not self.kfs:
+            return []
+        T_wc_kfs = np.stack([kf.T_wc for kf in self.kfs])
+        return [(fid, t, Pose(T_wc)) for fid, t, T_wc in self._frames.world_poses(T_wc_kfs)]
 
     def track(self, frame: Frame, mask: Mask | None) -> TrackResult:
         """Track one frame. mask.dynamic (H,W) bool (dilated) or None (no dynamic mask)."""
@@ -528,16 +531,12 @@ class OrbTracker:
         refs = np.flatnonzero(pts.ref_kf[: pts.n] == c)
         pts.ref_kf[refs] = parent
         T_p_c = par.T_cw @ kf.T_wc  # re-anchoring: T_parent_frame = T_parent_c . T_c_frame
-        moved = self._frames_of_kf.pop(c, [])
-        for pos in moved:
-            fid, t, _, T_ref_f = self._frames[pos]
-            self._frames[pos] = (fid, t, parent, T_p_c @ T_ref_f)
-        self._frames_of_kf.setdefault(parent, []).extend(moved)
+        moved = self._frames.reanchor(c, parent, T_p_c)
         kf.release()
         self._loop.forget_keyframe(kf.kf_id)
         self.n_kfs_culled += 1
         self._map_epoch += 1
-        log.debug("keyframe %d culled (redundant; %d frames re-anchored on keyframe %d)", c, len(moved), parent)
+        log.debug("keyframe %d culled (redundant; %d frames re-anchored on keyframe %d)", c, moved, parent)
 
     def _maybe_compact_points(self) -> None:
         """Compact the point table once bad rows outnumber good ones (and compact_min_bad):
@@ -605,9 +604,9 @@ class OrbTracker:
     def _refresh_last_pose(self) -> None:
         """Re-derive the last frame's pose from its (maybe just refined) reference keyframe, as
         ORB-SLAM3's UpdateLastFrame: the motion model then predicts in the refined map."""
-        if self._T_cw_last is None or not self._frames:
+        if self._T_cw_last is None or not len(self._frames):
             return
-        _, _, k, T_ref_c = self._frames[-1]
+        k, T_ref_c = self._frames.last()
         self._T_cw_last = invert_T(T_ref_c) @ self.kfs[k].T_cw
 
     def _set_last(self, frame: Frame, T_cw: np.ndarray, reset_velocity: bool) -> None:
@@ -615,5 +614,4 @@ class OrbTracker:
             self._velocity = T_cw @ invert_T(self._T_cw_last)
         self._T_cw_last = T_cw.copy()
         ref = self.kfs[self._ref_kf]
-        self._frames_of_kf.setdefault(self._ref_kf, []).append(len(self._frames))
-        self._frames.append((frame.frame_id, frame.t_sensor_s, self._ref_kf, ref.T_cw @ invert_T(T_cw)))
+        self._frames.append(frame.frame_id, frame.t_sensor_s, self._ref_kf, ref.T_cw @ invert_T(T_cw))

@@ -128,7 +128,7 @@ def test_first_keyframe_never_culled(runs):
     assert culled and all(kf.point_ids.size == 0 and len(kf.feats) == 0 for kf in culled)
     # nothing refers to a culled keyframe any more: frames, points, the local map
     dead = {kf.kf_id for kf in culled}
-    assert not dead & {k for _, _, k, _ in tr._frames}
+    assert not dead & set(tr._frames.keyframe_indices().tolist())
     assert not dead & set(tr.points.ref_kf[: tr.points.n].tolist())
 
 
