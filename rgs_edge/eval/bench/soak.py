@@ -157,7 +157,9 @@ def bench_soak(cfg, out: Path, n_frames: int = SOAK_FRAMES, source: str | None =
     parts = build_parts(cfg, source_spec, None, run_dir)
     parts.source = PingPongSource(parts.source, n_frames)
     parts.source_spec = f"pingpong:{source_spec}"
-    summary = run_parts(cfg, parts, run_dir, progress=False, overwrite=True)  # the bench's own scratch
+    # progress on stderr (a terminal line, else a log line every runtime.progress_log_period_s): the
+    # long soak runs for many minutes
+    summary = run_parts(cfg, parts, run_dir, progress=True, overwrite=True)  # the bench's own scratch
     rss = rss_growth(run_dir / "timings.jsonl", max(1, int(n_frames * WARMUP_FRACTION)))
     # what the tracker's guards did over the run (loop closures made / refused, BA refused)
     tc = json.loads((run_dir / "run.json").read_text()).get("counts", {}).get("tracker_counts", {})
