@@ -105,9 +105,10 @@ class DetectConfig:
     flush_min_fraction: float = 0.0
     flush_jump_m: float = 0.1
     # Blobs touching the image edge are never dropped as flush: a person cut by the edge shows
-    # a limb or a shoulder that the segmenter covers only in part, its ring lies on the
-    # person's own body (level), and a missed person costs the tracker more than a masked poster.
-    flush_keep_border: bool = True
+    # a limb or a shoulder that the segmenter covers only in part, so its ring can lie on the
+    # person's own body (level). Off: more masked pixels at the edge gave no lower ATE on the
+    # generated edge sequences, and crowded frames need every static pixel.
+    flush_keep_border: bool = False
     selfie: SelfieConfig = SelfieConfig()
     yolo: YoloConfig = YoloConfig()
 
