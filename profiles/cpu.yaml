@@ -80,3 +80,10 @@ mapper:
     # Gaussians to seed the parts of the scene the map has not seen.
     max_gaussians: 30000
     evict_fraction: 0.1
+  # The tracker's keyframes come a few centimetres apart; the mapper (and restoration) take one
+  # only when the camera has moved 20 cm or turned 10 degrees since the last one they took, or
+  # 2 s passed: each costs the whole per-keyframe budget, and nearby views add little.
+  keyframes:
+    min_translation_m: 0.2
+    min_rotation_deg: 10.0
+    max_interval_s: 2.0

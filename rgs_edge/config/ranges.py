@@ -57,6 +57,7 @@ RANGES: dict[str, dict[str, str]] = {
     "CullingConfig": {
         "redundant_ratio": "(0,1]", "min_observers": ">=1", "octave_tolerance": ">=0", "min_age_kfs": ">=1",
         "min_point_kfs": ">=0", "compact_min_bad": ">=0"},
+    "MapKeyframeConfig": {"min_translation_m": ">=0", "min_rotation_deg": "[0,180]", "max_interval_s": ">=0"},
     "RelocConfig": {"max_candidates": ">=1", "min_inliers": ">=6"},
     "LoopConfig": {
         "min_kf_gap": ">=1", "every_n_kfs": ">=1", "max_candidates": ">=1", "verify_candidates": ">=1",

@@ -59,6 +59,17 @@ class BudgetConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class MapKeyframeConfig:
+    """Which tracker keyframes the mapper trains on (mapping/keyframe_select.py): one goes to
+    the mapper when, since the last one that did, the camera moved at least min_translation_m,
+    or turned at least min_rotation_deg, or max_interval_s passed. All 0 = every keyframe."""
+
+    min_translation_m: float = 0.0
+    min_rotation_deg: float = 0.0
+    max_interval_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
 class DensifyConfig:
     """Adaptive density control (clone / split / prune / opacity reset)."""
 
@@ -168,6 +179,7 @@ class MapperConfig:
     torch_threads: int = 1
     lr: LearningRates = field(default_factory=LearningRates)
     budget: BudgetConfig = field(default_factory=BudgetConfig)
+    keyframes: MapKeyframeConfig = field(default_factory=MapKeyframeConfig)
     densify: DensifyConfig = field(default_factory=DensifyConfig)
     seed_points: SeedConfig = field(default_factory=SeedConfig)
 

@@ -104,7 +104,10 @@ class Graph:
         if kf_stages:
             kf_policy = "drop_oldest" if realtime else "block"
             kf_ring = control.add_ring(Ring("keyframes", rt.keyframe_queue_capacity, kf_policy))
-            self.kf_sink = KeyframeSink(kf_ring, parts.mapper, profiler)
+            # mapper.keyframes thins the keyframes for the mapper; restoration alone (feeding the
+            # tracker, restoration.tracker_input) takes every one
+            self.kf_sink = KeyframeSink(kf_ring, parts.mapper, profiler,
+                                        cfg.mapper.keyframes if parts.mapper is not None else None)
             mapper_in = kf_ring
             if parts.restorer is not None:
                 mapper_in = None if parts.mapper is None else control.add_ring(

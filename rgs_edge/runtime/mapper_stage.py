@@ -19,12 +19,16 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from rgs_edge.core.clock import now_ns
 from rgs_edge.core import spans
 from rgs_edge.core.spans import thread_cpu_ns
 from rgs_edge.core.types import Keyframe, MapStats, StageTiming
 from rgs_edge.errors import StageError
 from rgs_edge.mapping.base import Mapper
+from rgs_edge.mapping.config import MapKeyframeConfig
+from rgs_edge.mapping.keyframe_select import mapping_keyframe_due
 from rgs_edge.observe.base import MapCheckpoint
 from rgs_edge.perception.base import Restorer
 from rgs_edge.profiling.recorder import Profiler
@@ -37,16 +41,29 @@ log = logging.getLogger(__name__)
 
 
 class KeyframeSink:
-    """Tracker side of the hand-off (called in the tracker thread only)."""
+    """Tracker side of the hand-off (called in the tracker thread only). Keyframes that are too
+    close to the last one handed on (`select`: mapper.keyframes, mapping/keyframe_select.py;
+    None = every keyframe) are not queued at all: neither restored nor mapped (counted as
+    skipped)."""
 
-    def __init__(self, ring: Ring, mapper: Mapper | None, profiler: Profiler):
+    def __init__(self, ring: Ring, mapper: Mapper | None, profiler: Profiler,
+                 select: MapKeyframeConfig | None = None):
         self.ring = ring
         self.mapper = mapper  # None when only restoration runs (profiling it without a mapper)
         self.profiler = profiler
+        self.select = select if select is not None else MapKeyframeConfig()
         self.offered = 0
+        self.skipped = 0
+        self._last: tuple[np.ndarray, float] | None = None  # (T_wc, t_sensor_s) last handed on
 
     def offer(self, kf: Keyframe, t_arrival_ns: int) -> bool:
         self.offered += 1
+        T_wc, t_s = np.asarray(kf.pose.T_wc, np.float64), kf.frame.t_sensor_s
+        last_T, last_t = self._last if self._last is not None else (None, None)
+        if not mapping_keyframe_due(T_wc, t_s, last_T, last_t, self.select):
+            self.skipped += 1
+            return False
+        self._last = (T_wc, t_s)
         if self.mapper is not None:
             self.mapper.interrupt()  # a refinement slice in progress yields to the new keyframe
         return put_counting_drops(self.ring, KeyframePacket(kf, t_arrival_ns), self.profiler)

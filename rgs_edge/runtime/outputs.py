@@ -112,6 +112,7 @@ def run_counts(graph: Graph) -> dict:
     }
     if graph.kf_sink is not None:
         out["keyframes_offered"] = graph.kf_sink.offered
+        out["keyframes_not_mapped"] = graph.kf_sink.skipped  # too close to the last one handed on
     if graph.mapper_thread is not None:
         out["keyframes_mapped"] = graph.mapper_thread.inserted
         out["refine_slices"] = graph.mapper_thread.refines

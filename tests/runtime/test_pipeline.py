@@ -18,10 +18,13 @@ from rgs_edge.runtime.supervisor import run_parts
 from tests.runtime.fakes import FakeMapper, FakeSource, FakeTracker
 
 FAST = ["profiling.plots=false", "profiling.sample_period_s=0.05", "mapper.enabled=false", "restoration.enabled=false"]
+# The hand-off tests count every keyframe the fake tracker makes: the mapper's own selection off.
+EVERY_KF = ["mapper.keyframes.min_translation_m=0", "mapper.keyframes.min_rotation_deg=0",
+            "mapper.keyframes.max_interval_s=0"]
 
 
 def cfg_with(*overrides: str):
-    return load_config("cpu", [*FAST, *overrides])
+    return load_config("cpu", [*FAST, *EVERY_KF, *overrides])
 
 
 def rgs_threads() -> list[str]:
