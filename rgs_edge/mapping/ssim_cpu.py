@@ -53,6 +53,14 @@ def _moments_in(x, y):
     return st
 
 
+@numba.njit(inline="always", **_JIT)
+def _stats(m, i, o, c, ch):
+    """Means, variances and covariance of channel ch at the pixel whose moments start at m[i, o]."""
+    mx = m[i, o + ch]
+    my = m[i, o + c + ch]
+    return mx, my, m[i, o + 2 * c + ch] - mx * mx, m[i, o + 3 * c + ch] - my * my, m[i, o + 4 * c + ch] - mx * my
+
+
 @numba.njit(**_JIT)
 def _ssim_from_moments(m, h, w, c):
     """Blurred moments m (H, W*5C) -> SSIM (H,W), mean over channels."""
@@ -63,11 +71,7 @@ def _ssim_from_moments(m, h, w, c):
             o = j * k
             acc = np.float32(0.0)
             for ch in range(c):
-                mx = m[i, o + ch]
-                my = m[i, o + c + ch]
-                sxx = m[i, o + 2 * c + ch] - mx * mx
-                syy = m[i, o + 3 * c + ch] - my * my
-                sxy = m[i, o + 4 * c + ch] - mx * my
+                mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
                 acc += ((2 * mx * my + C1) * (2 * sxy + C2)) / ((mx * mx + my * my + C1) * (sxx + syy + C2))
             out[i, j] = acc / c
     return out
@@ -95,11 +99,7 @@ def _grad_moments(m, d_out, h, w, c):
             p = j * k3
             gs = d_out[i, j] * inv_c
             for ch in range(c):
-                mx = m[i, o + ch]
-                my = m[i, o + c + ch]
-                sxx = m[i, o + 2 * c + ch] - mx * mx
-                syy = m[i, o + 3 * c + ch] - my * my
-                sxy = m[i, o + 4 * c + ch] - mx * my
+                mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
                 a1 = 2 * mx * my + C1
                 a2 = 2 * sxy + C2
                 b1 = mx * mx + my * my + C1
