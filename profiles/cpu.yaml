@@ -70,7 +70,7 @@ mapper:
     # Benchmarks of tracking or throughput alone add
     # `--set mapper.enabled=false restoration.enabled=false`.
     clock: thread
-    time_s: 3.0
+    time_s: 2.0
     iterations: 200
     min_iterations: 200
     # After the last keyframe, a pass over all keyframes alike (before the final save).
@@ -81,9 +81,11 @@ mapper:
     max_gaussians: 30000
     evict_fraction: 0.1
   # The tracker's keyframes come a few centimetres apart; the mapper (and restoration) take one
-  # only when the camera has moved 20 cm or turned 10 degrees since the last one they took, or
-  # 2 s passed: each costs the whole per-keyframe budget, and nearby views add little.
+  # only when the camera has moved 10 cm or turned 8 degrees since the last one they took, or
+  # 1.5 s passed: each costs the whole per-keyframe budget, and nearby views add little. With
+  # the budget above this keeps the offline pipeline with mapping near the throughput of the
+  # tracker's input (`rgs-edge bench pipeline` prints both).
   keyframes:
-    min_translation_m: 0.2
-    min_rotation_deg: 10.0
-    max_interval_s: 2.0
+    min_translation_m: 0.1
+    min_rotation_deg: 8.0
+    max_interval_s: 1.5
