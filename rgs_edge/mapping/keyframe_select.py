@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from rgs_edge.core.checks import check_array
+from rgs_edge.core.geometry import rotation_angle_deg
 from rgs_edge.mapping.config import MapKeyframeConfig
 
 
@@ -28,8 +29,7 @@ def mapping_keyframe_due(T_wc: np.ndarray, t_s: float, last_T_wc: np.ndarray | N
     if not any(v > 0 for v in rules):
         return True
     moved_m = float(np.linalg.norm(T_wc[:3, 3] - last_T_wc[:3, 3]))
-    R = last_T_wc[:3, :3].T @ T_wc[:3, :3]
-    turned_deg = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+    turned_deg = rotation_angle_deg(last_T_wc[:3, :3].T @ T_wc[:3, :3])
     return bool((cfg.min_translation_m > 0 and moved_m >= cfg.min_translation_m)
                 or (cfg.min_rotation_deg > 0 and turned_deg >= cfg.min_rotation_deg)
                 or (cfg.max_interval_s > 0 and t_s - last_t_s >= cfg.max_interval_s))
