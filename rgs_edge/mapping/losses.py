@@ -72,7 +72,20 @@ def masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
 def photometric_loss(render: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None,
                      ssim_lambda: float) -> torch.Tensor:
     """(1 - l) L1 + l (1 - SSIM) over mask (H,W) bool, or weighted by it (H,W) float;
-    render/target (H,W,3) in [0,1]."""
+    render/target (H,W,3) in [0,1]. CPU float32 images with a constant target take the fused
+    numba loss of photometric_cpu.py (same value and gradient); anything else torch ops."""
+    if (ssim_lambda != 0.0 and render.device.type == "cpu" and target.device.type == "cpu"
+            and render.dtype == torch.float32 and target.dtype == torch.float32 and not target.requires_grad
+            and render.dim() == 3 and (mask is None or mask.device.type == "cpu")):
+        from rgs_edge.mapping.photometric_cpu import photometric_loss_cpu
+
+        return photometric_loss_cpu(render, target, mask, ssim_lambda, _window_np(11, 1.5))
+    return photometric_loss_torch(render, target, mask, ssim_lambda)
+
+
+def photometric_loss_torch(render: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None,
+                           ssim_lambda: float) -> torch.Tensor:
+    """photometric_loss in torch ops (any device; the SSIM term through ssim_map)."""
     l1 = masked_mean((render - target).abs(), mask)
     if ssim_lambda == 0.0:
         return l1

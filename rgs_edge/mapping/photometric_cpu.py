@@ -1,0 +1,142 @@
+"""losses.photometric_loss on the CPU in one pass: loss and gradient from numba kernels.
+
+The mapper's loss, (1 - l) L1 + l (1 - SSIM) averaged over a per-pixel weight, reduces an image
+to a scalar, so the gradient of the loss with respect to the render is known as soon as the
+forward pass has the blurred moments: dL/dssim at a pixel is -l w / sum(w), dL/d|r - t| is
+(1 - l) w / (3 sum(w)). The forward therefore computes the loss and that gradient together
+(SSIM from the moments and its moment gradients in one pass over the pixels, the L1 term folded
+into the final image gradient) and backward only scales it: torch's graph of ~15 elementwise
+ops, the SSIM map and its weighted means cost as much again as the SSIM kernels themselves.
+The sums are those of ssim_cpu (same moments, same separable blur, zero padding).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import torch
+
+from rgs_edge.errors import ShapeError
+from rgs_edge.mapping.ssim_cpu import C1, C2, _blur, _moments_in, _stats
+
+_JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
+
+
+@numba.njit(**_JIT)
+def _ssim_sum_and_grad(m, wgt, gs_scale, h, w, c, need_grad):
+    """Blurred moments m (H, W*5C), weights wgt (H,W) -> (sum over pixels of wgt * SSIM (mean over
+    channels), gm (H, W*3C) = d/d(mu_x, E[x^2], E[xy]) of gs_scale * that sum); gm is (1,1)
+    when need_grad is False."""
+    k5 = 5 * c
+    k3 = 3 * c
+    gm = np.empty((h, w * k3) if need_grad else (1, 1), np.float32)
+    inv_c = np.float32(1.0 / c)
+    total = 0.0
+    for i in range(h):
+        for j in range(w):
+            o = j * k5
+            p = j * k3
+            wij = wgt[i, j]
+            gs = gs_scale * wij * inv_c
+            acc = np.float32(0.0)
+            for ch in range(c):
+                mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
+                a1 = 2 * mx * my + C1
+                a2 = 2 * sxy + C2
+                b1 = mx * mx + my * my + C1
+                b2 = sxx + syy + C2
+                d = b1 * b2
+                s = a1 * a2 / d
+                acc += s
+                if need_grad:
+                    # s(mu_x, E[x^2], E[xy]) with sxx, sxy depending on mu_x too
+                    gm[i, p + ch] = gs * (2 * my * (a2 - a1) / d + 2 * mx * s * (1 / b2 - 1 / b1))
+                    gm[i, p + c + ch] = -gs * s / b2
+                    gm[i, p + 2 * c + ch] = gs * 2 * a1 / d
+            total += wij * acc * inv_c
+    return total, gm
+
+
+@numba.njit(**_JIT)
+def _l1_sum(x, y, wgt):
+    """sum over pixels and channels of wgt * |x - y|; x, y (H,W,C), wgt (H,W)."""
+    h, w, c = x.shape
+    total = 0.0
+    for i in range(h):
+        for j in range(w):
+            acc = np.float32(0.0)
+            for ch in range(c):
+                acc += abs(x[i, j, ch] - y[i, j, ch])
+            total += wgt[i, j] * acc
+    return total
+
+
+@numba.njit(**_JIT)
+def _grad_image(x, y, b, wgt, l1_scale):
+    """dL/dx (H,W,C) from the blurred SSIM moment gradients b (H, W*3C) plus the L1 term's
+    l1_scale * wgt * sign(x - y) (0 where x == y, as torch's abs)."""
+    h, w, c = x.shape
+    k3 = 3 * c
+    dx = np.empty((h, w, c), np.float32)
+    for i in range(h):
+        for j in range(w):
+            p = j * k3
+            gl = l1_scale * wgt[i, j]
+            for ch in range(c):
+                xv = x[i, j, ch]
+                yv = y[i, j, ch]
+                sg = np.float32(xv > yv) - np.float32(xv < yv)  # branch-free: the loop vectorises
+                dx[i, j, ch] = b[i, p + ch] + 2 * xv * b[i, p + c + ch] + yv * b[i, p + 2 * c + ch] + gl * sg
+    return dx
+
+
+def photometric_loss_np(x: np.ndarray, y: np.ndarray, wgt: np.ndarray, ssim_lambda: float, window: np.ndarray,
+                        need_grad: bool = True) -> tuple[float, np.ndarray | None]:
+    """x render, y target (H,W,C) f32, wgt (H,W) f32 >= 0, window (size,) f32 -> (loss, dL/dx (H,W,C)
+    or None): loss = (1 - l) sum(w |x - y|) / (C sum(w)) + l (1 - sum(w SSIM) / sum(w)), the
+    denominators clamped at 1 as losses.masked_mean does."""
+    h, w, c = x.shape
+    sw = float(wgt.sum(dtype=np.float64))
+    den_l1 = max(sw * c, 1.0)
+    den_ssim = max(sw, 1.0)
+    m = _blur(_moments_in(x, y), window, 5 * c)
+    ssim_sum, gm = _ssim_sum_and_grad(m, wgt, np.float32(-ssim_lambda / den_ssim), h, w, c, need_grad)
+    loss = (1.0 - ssim_lambda) * _l1_sum(x, y, wgt) / den_l1 + ssim_lambda * (1.0 - ssim_sum / den_ssim)
+    if not need_grad:
+        return float(loss), None
+    dx = _grad_image(x, y, _blur(gm, window, 3 * c), wgt, np.float32((1.0 - ssim_lambda) / den_l1))
+    return float(loss), dx
+
+
+class _PhotometricLoss(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, render, target, wgt, ssim_lambda: float, window):
+        x = np.ascontiguousarray(render.detach().numpy(), dtype=np.float32)
+        y = np.ascontiguousarray(target.numpy(), dtype=np.float32)
+        loss, dx = photometric_loss_np(x, y, wgt, ssim_lambda, window, need_grad=render.requires_grad)
+        ctx.dx = dx
+        return torch.tensor(loss, dtype=render.dtype)
+
+    @staticmethod
+    def backward(ctx, g):
+        return torch.from_numpy(ctx.dx) * g, None, None, None, None
+
+
+def photometric_loss_cpu(render: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None,
+                         ssim_lambda: float, window: np.ndarray) -> torch.Tensor:
+    """losses.photometric_loss for CPU float32 (H,W,C) images, differentiable in `render` only;
+    mask (H,W) bool or float weight, None = all pixels; window (size,) f32 normalised Gaussian."""
+    if render.dim() != 3 or tuple(render.shape) != tuple(target.shape):
+        raise ShapeError(f"photometric_loss_cpu: render and target must both be (H,W,C), got "
+                         f"{tuple(render.shape)} and {tuple(target.shape)}")
+    if target.requires_grad:
+        raise ShapeError("photometric_loss_cpu: the target takes no gradient")
+    h, w = render.shape[:2]
+    if mask is None:
+        wgt = np.ones((h, w), np.float32)
+    else:
+        if tuple(mask.shape) != (h, w):
+            raise ShapeError(f"photometric_loss_cpu: mask must be ({h}, {w}), got {tuple(mask.shape)}")
+        wgt = np.ascontiguousarray(mask.detach().numpy(), dtype=np.float32)
+    return _PhotometricLoss.apply(render, target.detach(), wgt, float(ssim_lambda),
+                                  np.ascontiguousarray(window, dtype=np.float32))

@@ -1,0 +1,92 @@
+"""The fused CPU photometric loss against the same loss in torch ops: value and render gradient."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from rgs_edge.errors import ShapeError
+from rgs_edge.mapping.losses import _window_np, masked_mean, photometric_loss, ssim_map_torch
+from rgs_edge.mapping.photometric_cpu import photometric_loss_cpu
+
+GRAD_TOL = 1e-3  # relative L2 norm
+LOSS_TOL = 1e-5  # relative
+
+
+def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a - b).norm() / b.norm().clamp_min(1e-30))
+
+
+def _oracle(render, target, mask, lam):
+    """(1 - l) L1 + l (1 - SSIM) written with torch ops only (the reference SSIM)."""
+    l1 = masked_mean((render - target).abs(), mask)
+    return (1.0 - lam) * l1 + lam * (1.0 - masked_mean(ssim_map_torch(render, target), mask))
+
+
+def _images(seed: int, h: int, w: int):
+    gen = torch.Generator().manual_seed(seed)
+    base = torch.nn.functional.interpolate(torch.rand(1, 3, h // 8 + 1, w // 8 + 1, generator=gen),
+                                           size=(h, w), mode="bilinear", align_corners=False)[0].permute(1, 2, 0)
+    target = base.contiguous()
+    render = (base + 0.05 * torch.randn(h, w, 3, generator=gen)).clamp(0, 1)
+    render[: h // 4, : w // 4] = target[: h // 4, : w // 4]  # |r - t| = 0: abs's gradient is 0 there
+    target[-h // 5:, -w // 5:] = 1.0
+    return render.contiguous(), target
+
+
+def _masks(kind: str, h: int, w: int, seed: int):
+    gen = torch.Generator().manual_seed(seed)
+    if kind == "none":
+        return None
+    if kind == "bool":
+        return torch.rand(h, w, generator=gen) > 0.3
+    return torch.rand(h, w, generator=gen)
+
+
+@pytest.mark.parametrize("seed,h,w", [(0, 48, 64), (1, 37, 53), (2, 120, 160)])
+@pytest.mark.parametrize("mask_kind", ["none", "bool", "float"])
+@pytest.mark.parametrize("lam", [0.2, 1.0])
+def test_loss_and_gradient_match_torch_ops(seed, h, w, mask_kind, lam):
+    render, target = _images(seed, h, w)
+    mask = _masks(mask_kind, h, w, seed)
+    values, grads = [], []
+    for fn in (_oracle, lambda r, t, m, l: photometric_loss_cpu(r, t, m, l, _window_np(11, 1.5))):
+        r = render.clone().requires_grad_(True)
+        loss = fn(r, target, mask, lam)
+        (2.5 * loss).backward()  # the upstream gradient scales the stored one
+        values.append(float(loss))
+        grads.append(r.grad)
+    assert values[1] == pytest.approx(values[0], rel=LOSS_TOL)
+    assert _rel(grads[1], grads[0]) < GRAD_TOL
+
+
+def test_the_mapper_loss_dispatches_to_the_fused_kernel_on_cpu_float32():
+    render, target = _images(3, 40, 48)
+    r = render.clone().requires_grad_(True)
+    loss = photometric_loss(r, target, None, 0.2)
+    assert loss.grad_fn is not None and "PhotometricLoss" in type(loss.grad_fn).__name__
+    assert float(loss) == pytest.approx(float(_oracle(render, target, None, 0.2)), rel=LOSS_TOL)
+
+
+def test_a_wrong_gradient_is_caught():
+    render, target = _images(4, 40, 40)
+    r = render.clone().requires_grad_(True)
+    _oracle(r, target, None, 0.2).backward()
+    r2 = render.clone().requires_grad_(True)
+    photometric_loss_cpu(r2, target, None, 0.8, _window_np(11, 1.5)).backward()  # another lambda
+    assert _rel(r2.grad, r.grad) > GRAD_TOL
+
+
+def test_without_gradient_the_value_is_the_same():
+    render, target = _images(5, 32, 32)
+    with torch.no_grad():
+        v = photometric_loss_cpu(render, target, None, 0.2, _window_np(11, 1.5))
+    assert float(v) == pytest.approx(float(_oracle(render, target, None, 0.2)), rel=LOSS_TOL)
+
+
+def test_shape_mismatches_are_shape_errors():
+    w = _window_np(11, 1.5)
+    with pytest.raises(ShapeError, match="render and target"):
+        photometric_loss_cpu(torch.zeros(8, 8, 3), torch.zeros(8, 9, 3), None, 0.2, w)
+    with pytest.raises(ShapeError, match="mask must be"):
+        photometric_loss_cpu(torch.zeros(8, 8, 3), torch.zeros(8, 8, 3), torch.ones(8, 9), 0.2, w)
