@@ -31,11 +31,14 @@ class GradStats:
 
     def accumulate(self, grad_px: torch.Tensor, radii: torch.Tensor, width: int, height: int) -> None:
         """grad_px (N,2) from RenderOut.means2d_grad(); radii (N,) from the same render."""
+        # Dense passes over all rows with the visibility as a select: boolean indexing gathers
+        # and scatters every visible row, several times the cost.
         vis = radii > 0
-        g = grad_px.detach() * torch.tensor([width / 2.0, height / 2.0], device=grad_px.device)
-        self.grad_sum[vis] += g[vis].norm(dim=-1).to(self.grad_sum.dtype)
-        self.count[vis] += 1
-        self.max_radius = torch.maximum(self.max_radius, radii.to(self.max_radius.dtype))
+        g = grad_px.detach()
+        norm = torch.hypot(g[:, 0] * (width / 2.0), g[:, 1] * (height / 2.0)).to(self.grad_sum.dtype)
+        self.grad_sum.add_(torch.where(vis, norm, 0.0))
+        self.count.add_(vis.to(self.count.dtype))
+        torch.maximum(self.max_radius, radii.to(self.max_radius.dtype), out=self.max_radius)
 
 
 def densify_and_prune(g: Gaussians, stats: GradStats, cfg: DensifyConfig, scene_extent: float,
