@@ -168,8 +168,11 @@ def cmd_bench(args) -> int:
     from rgs_edge.eval.sequences import Generated
     from rgs_edge.sources.config import SourceConfig
 
+    from rgs_edge.runtime.malloc import apply_malloc_tuning
+
     mod = importlib.import_module(f"rgs_edge.eval.bench.{args.what}")
     cfg = load_config(args.profile, list(getattr(mod, "DEFAULT_SETS", [])) + list(args.overrides))
+    apply_malloc_tuning(cfg.runtime.malloc)  # benches that run no pipeline allocate like one
     out = args.out / args.what
     out.mkdir(parents=True, exist_ok=True)
     d = mod.DEFAULT_SEQUENCE if args.what == "soak" else mod.DEFAULT

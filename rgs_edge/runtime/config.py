@@ -26,6 +26,22 @@ class ThreadsConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class MallocConfig:
+    """glibc malloc's thresholds, process-wide, set when a run starts (runtime/malloc.py).
+
+    The mapper and the SSIM loss allocate image-sized numpy and torch buffers (1-16 MB) every
+    optimisation step. Under glibc's defaults the largest are mmap'd, or trimmed from the heap
+    top when freed, so every step page-faults them in again: ~2,000 minor faults and ~6 ms of
+    kernel time per mapper step at 320x240 (`rgs-edge bench mapper` prints step times). Buffers
+    below mmap_threshold_mb come from the heap and are reused; at most trim_threshold_mb of free
+    heap top is kept per arena before it goes back to the system. 0 = glibc's default (its
+    dynamic thresholds). Ignored where the C library is not glibc."""
+
+    mmap_threshold_mb: int = 32
+    trim_threshold_mb: int = 32
+
+
+@dataclass(frozen=True, slots=True)
 class RuntimeConfig:
     # offline: recorded sequence, every frame processed (rings block); realtime: paced at the
     # source's timestamps (or live), rings drop the oldest frame and count it.
@@ -60,6 +76,7 @@ class RuntimeConfig:
     progress_log_period_s: float = 5.0
 
     threads: ThreadsConfig = field(default_factory=ThreadsConfig)
+    malloc: MallocConfig = field(default_factory=MallocConfig)
 
     def validate(self, path: str = "runtime") -> None:
         for key in ("ring_capacity", "realtime_ring_capacity", "keyframe_queue_capacity"):

@@ -77,9 +77,11 @@ class Supervisor:
                 from rgs_edge.profiling.plots import preload
 
                 preload()  # so the plots of a signal-driven stop are written well within 2 s
+        from rgs_edge.runtime.malloc import apply_malloc_tuning
         from rgs_edge.runtime.threads import apply_thread_limits
 
         apply_thread_limits(rt.threads)  # the stages' libraries are imported by now
+        apply_malloc_tuning(rt.malloc)
         bar = Progress(progress, rt.progress_log_period_s)
         self._output(rec.write)
         if g.observers:
