@@ -278,7 +278,11 @@ def map_dynamic(static_seq: str, people_seq: str, out_dir: Path, cfg, *,
     """The 'no ghosts' comparison: static sequence, people sequence with removal, and without.
 
     Returns (the background PSNR lines, the three results). Background PSNR = held-out PSNR over the
-    static pixels of the ground-truth masks. static_result: the static run, if already done."""
+    static pixels of the people sequence's ground-truth masks, for the static sequence's map too:
+    the generator renders both sequences from one scene and camera path, so the static map over
+    those pixels is what the people map would score without ghosts (over the whole image, as
+    also printed, the static figure mixes in the parts of the scene people hide, which may be
+    easier or harder to map). static_result: the static run, if already done."""
     out = Path(out_dir)
     runs = [static_result or map_with_gt_poses(static_seq, out / "static", cfg, max_frames=max_frames,
                                           keyframe_every=keyframe_every),
@@ -286,16 +290,26 @@ def map_dynamic(static_seq: str, people_seq: str, out_dir: Path, cfg, *,
                          keyframe_every=keyframe_every, removal=True),
             map_with_gt_poses(people_seq, out / "people_no_removal", cfg, max_frames=max_frames,
                          keyframe_every=keyframe_every, removal=False)]
+    people_masks = Path(getattr(open_source(people_seq, cfg), "sequence_dir", ".")) / "masks_gt"
+    static_bg = None
+    if people_masks.is_dir():
+        static_bg = eval_render(Path(runs[0].out_dir), open_source(static_seq, cfg), cfg, masks_dir=people_masks,
+                                out_dir=out / "static_on_people_masks")["heldout"]["psnr_static_db"]
 
-    def bg(r: MapperBenchResult) -> str:
+    def bg(r: MapperBenchResult) -> float | None:
         h = r.eval["heldout"]
-        v = h["psnr_static_db"] if h["psnr_static_db"] is not None else h["psnr_db"]
+        return h["psnr_static_db"] if h["psnr_static_db"] is not None else h["psnr_db"]
+
+    def db(v: float | None) -> str:
         return "n/a" if v is None else f"{v:.2f} dB"
 
-    lines = ["held-out background PSNR (static pixels of the ground-truth masks):",
-             f"  {'static sequence':28s} {bg(runs[0])}",
-             f"  {'people, removal on':28s} {bg(runs[1])}",
-             f"  {'people, removal off':28s} {bg(runs[2])}"]
+    on, off = bg(runs[1]), bg(runs[2])
+    gap = None if static_bg is None or on is None else static_bg - on
+    lines = ["held-out background PSNR (static pixels of the people sequence's ground-truth masks):",
+             f"  {'static sequence':28s} {db(static_bg)}   (whole image: {db(bg(runs[0]))})",
+             f"  {'people, removal on':28s} {db(on)}",
+             f"  {'people, removal off':28s} {db(off)}",
+             f"  gap static - people with removal: {db(gap)}"]
     return "\n".join(lines), runs
 
 
