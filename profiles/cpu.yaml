@@ -71,6 +71,9 @@ mapper:
     # `--set mapper.enabled=false restoration.enabled=false`.
     clock: thread
     time_s: 2.0
+    # ... and at most 2.5 s of mapper CPU per second of input: a fast camera's keyframes come
+    # more often, and at 2 s each the offline pipeline slowed down with the camera's speed.
+    share_s_per_s: 2.5
     iterations: 200
     min_iterations: 200
     # After the last keyframe, a pass over all keyframes alike (before the final save).

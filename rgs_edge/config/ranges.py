@@ -73,7 +73,7 @@ RANGES: dict[str, dict[str, str]] = {
         "cpu_tile_size": "[1,16]", "threads": ">=0", "min_transmittance": "[0,1)"},
     "LearningRates": {"means": ">=0", "log_scales": ">=0", "quats": ">=0", "logit_opacities": ">=0", "sh_dc": ">=0",
                       "sh_rest": ">=0"},
-    "BudgetConfig": {"time_s": ">0", "iterations": ">=1", "min_iterations": ">=0", "max_gaussians": ">=1",
+    "BudgetConfig": {"share_s_per_s": ">=0", "time_s": ">0", "iterations": ">=1", "min_iterations": ">=0", "max_gaussians": ">=1",
                      "max_memory_mb": ">0", "max_keyframes": ">=1",
                      "evict_fraction": "[0,1]", "final_time_s": ">=0"},
     "DensifyConfig": {

@@ -32,6 +32,12 @@ class BudgetConfig:
     # Time the mapper may spend on one keyframe: seeding + refinement until the next one, on
     # `clock`.
     time_s: float = 2.0
+    # Mapper time per second of input (sensor time), 0 = off: a keyframe's budget is then
+    # min(time_s, share_s_per_s * the sensor time since the previous keyframe the mapper took),
+    # so the mapper spends the same per second of input however often keyframes come (a fast
+    # camera makes them several times as often, and at time_s each the offline pipeline's
+    # throughput fell with the camera's speed). The first keyframe gets time_s.
+    share_s_per_s: float = 0.0
     # "wall": time_s is wall time (a live camera's keyframes arrive in wall time); "thread": the
     # mapper thread's CPU time, so a keyframe gets the same work however loaded the CPU is, and
     # more iterations as steps get cheaper (the cpu backend's kernels run on the mapper thread

@@ -28,7 +28,7 @@ import torch
 
 from rgs_edge.core.spans import span
 from rgs_edge.core.types import Intrinsics, Keyframe, MapStats
-from rgs_edge.mapping.config import MapperConfig
+from rgs_edge.mapping.config import BudgetConfig, MapperConfig
 from rgs_edge.mapping.density import GradStats, densify_and_prune, reset_opacities
 from rgs_edge.mapping.export import save_ply
 from rgs_edge.mapping.gaussians import Gaussians
@@ -62,6 +62,14 @@ class TrainView:
     def nbytes(self) -> int:
         m = 0 if self.rgb_weight is None else 4 * self.rgb_weight.numel()
         return self.rgb_u8.numel() + 4 * self.depth_m.numel() + m
+
+
+def keyframe_budget_s(b: BudgetConfig, t_s: float, last_t_s: float | None) -> float:
+    """Time budget (s, on b.clock) of a keyframe at sensor time t_s after one at last_t_s (None:
+    the first): b.time_s, or less with b.share_s_per_s > 0 (see BudgetConfig)."""
+    if b.share_s_per_s <= 0 or last_t_s is None:
+        return b.time_s
+    return min(b.time_s, b.share_s_per_s * max(t_s - last_t_s, 0.0))
 
 
 def static_depth_full(kf: Keyframe) -> np.ndarray:
@@ -127,6 +135,8 @@ class GaussianMapper:
         self.evicted = 0  # Gaussians dropped at the cap to seed new parts of the scene
         self._interrupt = threading.Event()  # the only state shared with other threads
         self._kf_t0_ns = 0
+        self._kf_time_s = cfg.budget.time_s  # the current keyframe's time budget (budget.share_s_per_s)
+        self._last_kf_t_s: float | None = None  # sensor time of the last keyframe trained on
         self._kf_iters = 0
         self._kf_spent_s = 0.0
         self._recent_iter_s: collections.deque[float] = collections.deque(maxlen=8)
@@ -161,8 +171,8 @@ class GaussianMapper:
         # would stop every keyframe for good after one slow iteration (the estimate only
         # changes when iterations run).
         if self._kf_iters == 0:
-            return self._kf_spent_s < b.time_s
-        return self._kf_iters < b.iterations and self._kf_spent_s + next_s <= b.time_s
+            return self._kf_spent_s < self._kf_time_s
+        return self._kf_iters < b.iterations and self._kf_spent_s + next_s <= self._kf_time_s
 
     def _now_ns(self) -> int:
         """The budget's clock: the mapper thread's CPU time or wall time (budget.clock)."""
@@ -203,6 +213,8 @@ class GaussianMapper:
             kp_uv, kp_z = keypoints_to_mapping(kf.keypoints_px, static_depth_full(kf), self.cfg.resolution_scale)
         self._seed(view, kf.pose.T_wc, torch.from_numpy(~dyn_small).to(self.device), kp_uv, kp_z)
         self.n_inserted += 1
+        self._kf_time_s = keyframe_budget_s(self.cfg.budget, view.t_sensor_s, self._last_kf_t_s)
+        self._last_kf_t_s = view.t_sensor_s
         self._kf_t0_ns = t0
         self._kf_iters = 0
         self._kf_spent_s = (self._now_ns() - t0) / 1e9
@@ -221,7 +233,7 @@ class GaussianMapper:
         t0 = self._now_ns()
         b = self.cfg.budget
         iters, losses, interrupted = 0, [], False
-        kf_left_s = b.time_s - self._kf_spent_s
+        kf_left_s = self._kf_time_s - self._kf_spent_s
         if self.views and self._kf_budget_left():
             limit_s = min(budget_s, kf_left_s)
             while self._kf_iters < b.iterations:
