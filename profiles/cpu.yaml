@@ -7,6 +7,12 @@ runtime:
   threads:
     opencv: 1
     blas: 1
+    # The tracker first when its frame is ready (its latency is the pose's); decoding ahead,
+    # mask writing and perception yield to it (runtime/config.py StageNiceConfig).
+    nice:
+      source: 10
+      writer: 15
+      perception: 6
 perception:
   detector: selfie          # MediaPipe selfie segmentation (ONNX, committed in models/), CPU
   # General model letterboxed, threshold 0.2, 10 px dilation (perception/config.py defaults).

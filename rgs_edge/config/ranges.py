@@ -85,6 +85,7 @@ RANGES: dict[str, dict[str, str]] = {
         "scale_factor": ">0", "knn": ">=1", "min_scale_px": ">0", "max_scale_px": ">0", "min_depth_m": ">=0",
         "max_depth_m": ">0"},
     "ThreadsConfig": {"opencv": "[0,256]", "blas": "[0,256]"},
+    "StageNiceConfig": {k: "[0,19]" for k in ("source", "perception", "tracker", "writer", "restoration", "mapper")},
     "MallocConfig": {"mmap_threshold_mb": "[0,1024]", "trim_threshold_mb": "[0,1024]"},
     "RuntimeConfig": {
         "ring_capacity": ">=1", "realtime_ring_capacity": ">=1", "max_frame_age_ms": ">=0",

@@ -9,6 +9,27 @@ from rgs_edge.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)
+class StageNiceConfig:
+    """Scheduling priority of each stage thread, as a nice increment over the process's (0-19;
+    raising it needs no privilege). With more busy stage threads than cores the kernel shares
+    the cores alike, so the tracker, whose latency is the pose's, waits behind frames being
+    decoded ahead, masks being written and the mapper's refinement; giving those threads a
+    higher nice value lets the tracker run as soon as its frame is ready. Throughput is
+    unchanged while every stage still gets a core's share in turn (`rgs-edge bench pipeline`
+    prints the tracker's p50 against its p50 alone)."""
+
+    source: int = 0
+    perception: int = 0
+    tracker: int = 0
+    writer: int = 0
+    restoration: int = 0
+    mapper: int = 0
+
+    def for_stage(self, stage: str) -> int:
+        return int(getattr(self, stage, 0))
+
+
+@dataclass(frozen=True, slots=True)
 class ThreadsConfig:
     """Worker pools of the numeric libraries, process-wide, set when a run starts.
 
@@ -23,6 +44,8 @@ class ThreadsConfig:
     opencv: int = 0
     # OpenBLAS / MKL threads (numpy's matrix products, through threadpoolctl).
     blas: int = 0
+    # Nice increments of the stage threads (StageNiceConfig).
+    nice: StageNiceConfig = field(default_factory=StageNiceConfig)
 
 
 @dataclass(frozen=True, slots=True)

@@ -139,6 +139,8 @@ class Graph:
         self.threads.append(StageThread(self.writer, writer_ring, None, control, profiler))
         if self.mapper_thread is not None:
             self.threads.append(self.mapper_thread)
+        for th in self.threads:
+            th.nice = rt.threads.nice.for_stage(th.name.removeprefix("rgs-"))
 
     def names_by_tid(self) -> dict[int, str]:
         """Stage thread ids (known once each thread runs) -> stage names ("rgs-<stage>")."""

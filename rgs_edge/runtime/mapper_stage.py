@@ -34,6 +34,7 @@ from rgs_edge.perception.base import Restorer
 from rgs_edge.profiling.recorder import Profiler
 from rgs_edge.runtime.control import RunControl
 from rgs_edge.runtime.packet import KeyframePacket
+from rgs_edge.runtime.threads import lower_this_thread_priority
 from rgs_edge.runtime.ring import Ring, RingClosed, RingTimeout
 from rgs_edge.runtime.stage import put_counting_drops
 
@@ -123,6 +124,7 @@ class MapperThread(threading.Thread):
         self.interrupted = 0
         self.last_stats: MapStats | None = None
         self.tid: int | None = None
+        self.nice = 0  # nice increment of this thread (runtime.threads.nice), set by the graph
 
     def _stamp(self, stage: str, frame_id: int, t_put: int, t_start: int, cpu_start_ns: int) -> None:
         if self.sync is not None:
@@ -153,6 +155,8 @@ class MapperThread(threading.Thread):
 
     def run(self) -> None:
         self.tid = threading.get_native_id()
+        if self.nice:
+            lower_this_thread_priority(self.nice)
         self.profiler.thread(self.STAGE, self.tid)
         spans.begin()  # the mapper's `mapper.step` spans go with the slice that ran them
         last_fid = -1

@@ -19,6 +19,7 @@ from rgs_edge.errors import EndOfStream, RgsEdgeError, StageError
 from rgs_edge.profiling.recorder import Profiler
 from rgs_edge.runtime.control import RunControl
 from rgs_edge.runtime.packet import Packet
+from rgs_edge.runtime.threads import lower_this_thread_priority
 from rgs_edge.runtime.ring import Ring
 from rgs_edge.runtime.stage import put_counting_drops
 from rgs_edge.sources.base import Source
@@ -65,9 +66,12 @@ class SourceThread(threading.Thread):
         self.end_of_stream = False
         self.opened = threading.Event()
         self.tid: int | None = None
+        self.nice = 0  # nice increment of this thread (runtime.threads.nice), set by the graph
 
     def run(self) -> None:
         self.tid = threading.get_native_id()
+        if self.nice:
+            lower_this_thread_priority(self.nice)
         self.profiler.thread(STAGE, self.tid)
         frame_id: int | None = None
         try:

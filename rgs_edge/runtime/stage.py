@@ -21,6 +21,7 @@ from rgs_edge.errors import StageError
 from rgs_edge.profiling.recorder import Profiler
 from rgs_edge.runtime.control import RunControl
 from rgs_edge.runtime.packet import Packet
+from rgs_edge.runtime.threads import lower_this_thread_priority
 from rgs_edge.runtime.ring import Ring, RingClosed
 
 log = logging.getLogger(__name__)
@@ -65,6 +66,7 @@ class StageThread(threading.Thread):
         self.items = 0
         self.stale_dropped = 0
         self.tid: int | None = None
+        self.nice = 0  # nice increment of this thread (runtime.threads.nice), set by the graph
 
     @property
     def stage(self) -> str:
@@ -72,6 +74,8 @@ class StageThread(threading.Thread):
 
     def run(self) -> None:
         self.tid = threading.get_native_id()
+        if self.nice:
+            lower_this_thread_priority(self.nice)
         self.profiler.thread(self.stage, self.tid)
         frame_id: int | None = None
         try:

@@ -5,6 +5,8 @@ start and after the stages' libraries are imported (a pool loaded later keeps it
 from __future__ import annotations
 
 import logging
+import os
+import threading
 
 import cv2
 
@@ -27,3 +29,18 @@ def apply_thread_limits(cfg: ThreadsConfig) -> dict[str, int]:
     if done:
         log.info("library thread pools: %s", ", ".join(f"{k} {v}" for k, v in done.items()))
     return done
+
+
+def lower_this_thread_priority(increment: int) -> int:
+    """Add `increment` (>= 0) to the calling thread's nice value (Linux: per thread) -> the
+    new nice value (the old one where the platform has no per-thread priority or 0 is asked)."""
+    if increment < 0:
+        raise ValueError(f"lower_this_thread_priority: the increment must be >= 0, got {increment}")
+    if not hasattr(os, "setpriority"):
+        return 0
+    tid = threading.get_native_id()
+    nice = os.getpriority(os.PRIO_PROCESS, tid)
+    if increment == 0:
+        return nice
+    os.setpriority(os.PRIO_PROCESS, tid, min(nice + increment, 19))
+    return os.getpriority(os.PRIO_PROCESS, tid)
