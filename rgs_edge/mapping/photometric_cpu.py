@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.mapping.ssim_cpu import C1, C2, _blur, _moments_in, _stats
+from rgs_edge.mapping.ssim_cpu import _blur, _grad_image, _moments_in, ssim_and_moment_grads
 
 _JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
 
@@ -40,19 +40,12 @@ def _ssim_sum_and_grad(m, wgt, gs_scale, h, w, c, need_grad):
             gs = gs_scale * wij * inv_c
             acc = np.float32(0.0)
             for ch in range(c):
-                mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
-                a1 = 2 * mx * my + C1
-                a2 = 2 * sxy + C2
-                b1 = mx * mx + my * my + C1
-                b2 = sxx + syy + C2
-                d = b1 * b2
-                s = a1 * a2 / d
+                s, g_mu, g_xx, g_xy = ssim_and_moment_grads(m, i, o, c, ch)
                 acc += s
                 if need_grad:
-                    # s(mu_x, E[x^2], E[xy]) with sxx, sxy depending on mu_x too
-                    gm[i, p + ch] = gs * (2 * my * (a2 - a1) / d + 2 * mx * s * (1 / b2 - 1 / b1))
-                    gm[i, p + c + ch] = -gs * s / b2
-                    gm[i, p + 2 * c + ch] = gs * 2 * a1 / d
+                    gm[i, p + ch] = gs * g_mu
+                    gm[i, p + c + ch] = gs * g_xx
+                    gm[i, p + 2 * c + ch] = gs * g_xy
             total += wij * acc * inv_c
     return total, gm
 
@@ -69,25 +62,6 @@ def _l1_sum(x, y, wgt):
                 acc += abs(x[i, j, ch] - y[i, j, ch])
             total += wgt[i, j] * acc
     return total
-
-
-@numba.njit(**_JIT)
-def _grad_image(x, y, b, wgt, l1_scale):
-    """dL/dx (H,W,C) from the blurred SSIM moment gradients b (H, W*3C) plus the L1 term's
-    l1_scale * wgt * sign(x - y) (0 where x == y, as torch's abs)."""
-    h, w, c = x.shape
-    k3 = 3 * c
-    dx = np.empty((h, w, c), np.float32)
-    for i in range(h):
-        for j in range(w):
-            p = j * k3
-            gl = l1_scale * wgt[i, j]
-            for ch in range(c):
-                xv = x[i, j, ch]
-                yv = y[i, j, ch]
-                sg = np.float32(xv > yv) - np.float32(xv < yv)  # branch-free: the loop vectorises
-                dx[i, j, ch] = b[i, p + ch] + 2 * xv * b[i, p + c + ch] + yv * b[i, p + 2 * c + ch] + gl * sg
-    return dx
 
 
 def photometric_loss_np(x: np.ndarray, y: np.ndarray, wgt: np.ndarray, ssim_lambda: float, window: np.ndarray,

@@ -61,6 +61,20 @@ def _stats(m, i, o, c, ch):
     return mx, my, m[i, o + 2 * c + ch] - mx * mx, m[i, o + 3 * c + ch] - my * my, m[i, o + 4 * c + ch] - mx * my
 
 
+@numba.njit(inline="always", **_JIT)
+def ssim_and_moment_grads(m, i, o, c, ch):
+    """SSIM of channel ch at the pixel whose moments start at m[i, o], and its derivatives with
+    respect to mu_x, E[x^2] and E[xy] (sxx and sxy depend on mu_x too)."""
+    mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
+    a1 = 2 * mx * my + C1
+    a2 = 2 * sxy + C2
+    b1 = mx * mx + my * my + C1
+    b2 = sxx + syy + C2
+    d = b1 * b2
+    s = a1 * a2 / d
+    return s, 2 * my * (a2 - a1) / d + 2 * mx * s * (1 / b2 - 1 / b1), -s / b2, 2 * a1 / d
+
+
 @numba.njit(**_JIT)
 def _ssim_from_moments(m, h, w, c):
     """Blurred moments m (H, W*5C) -> SSIM (H,W), mean over channels."""
@@ -99,38 +113,37 @@ def _grad_moments(m, d_out, h, w, c):
             p = j * k3
             gs = d_out[i, j] * inv_c
             for ch in range(c):
-                mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
-                a1 = 2 * mx * my + C1
-                a2 = 2 * sxy + C2
-                b1 = mx * mx + my * my + C1
-                b2 = sxx + syy + C2
-                d = b1 * b2
-                s = a1 * a2 / d
-                # s(mu_x, E[x^2], E[xy]) with sxx, sxy depending on mu_x too
-                gm[i, p + ch] = gs * (2 * my * (a2 - a1) / d + 2 * mx * s * (1 / b2 - 1 / b1))
-                gm[i, p + c + ch] = -gs * s / b2
-                gm[i, p + 2 * c + ch] = gs * 2 * a1 / d
+                _s, g_mu, g_xx, g_xy = ssim_and_moment_grads(m, i, o, c, ch)
+                gm[i, p + ch] = gs * g_mu
+                gm[i, p + c + ch] = gs * g_xx
+                gm[i, p + 2 * c + ch] = gs * g_xy
     return gm
 
 
 @numba.njit(**_JIT)
-def _grad_image(x, y, b):
-    """Blurred moment gradients b (H, W*3C) -> dL/dx (H,W,C)."""
+def _grad_image(x, y, b, wgt, l1_scale):
+    """dL/dx (H,W,C) from the blurred SSIM moment gradients b (H, W*3C), plus an L1 term's
+    l1_scale * wgt (H,W) * sign(x - y) (0 where x == y, as torch's abs; photometric_cpu)."""
     h, w, c = x.shape
     k3 = 3 * c
     dx = np.empty((h, w, c), np.float32)
     for i in range(h):
         for j in range(w):
             p = j * k3
+            gl = l1_scale * wgt[i, j]
             for ch in range(c):
-                dx[i, j, ch] = b[i, p + ch] + 2 * x[i, j, ch] * b[i, p + c + ch] + y[i, j, ch] * b[i, p + 2 * c + ch]
+                xv = x[i, j, ch]
+                yv = y[i, j, ch]
+                sg = np.float32(xv > yv) - np.float32(xv < yv)  # branch-free: the loop vectorises
+                dx[i, j, ch] = b[i, p + ch] + 2 * xv * b[i, p + c + ch] + yv * b[i, p + 2 * c + ch] + gl * sg
     return dx
 
 
 def ssim_backward(x: np.ndarray, y: np.ndarray, m: np.ndarray, g: np.ndarray, d_out: np.ndarray) -> np.ndarray:
     """d_out (H,W) = dL/dssim -> dL/dx (H,W,C) f32 (x, y, moments m as in ssim_forward)."""
     h, w, c = x.shape
-    return _grad_image(x, y, _blur(_grad_moments(m, d_out, h, w, c), g, 3 * c))
+    return _grad_image(x, y, _blur(_grad_moments(m, d_out, h, w, c), g, 3 * c), np.zeros((h, w), np.float32),
+                       np.float32(0.0))
 
 
 class _SSIM(torch.autograd.Function):

@@ -54,7 +54,7 @@ def test_loss_and_gradient_match_torch_ops(seed, h, w, mask_kind, lam):
         r = render.clone().requires_grad_(True)
         loss = fn(r, target, mask, lam)
         (2.5 * loss).backward()  # the upstream gradient scales the stored one
-        values.append(float(loss))
+        values.append(float(loss.detach()))
         grads.append(r.grad)
     assert values[1] == pytest.approx(values[0], rel=LOSS_TOL)
     assert _rel(grads[1], grads[0]) < GRAD_TOL
