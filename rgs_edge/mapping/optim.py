@@ -21,7 +21,7 @@ class GaussianOptimizer:
         self.opt = torch.optim.Adam(
             [{"params": [self.params[k]], "lr": getattr(lr, _LR_OF[k]), "name": k} for k in PARAM_NAMES],
             eps=1e-15,
-            fused=True,  # one kernel for all of a tensor's update: ~2.5x cheaper than the loop on a CPU
+            fused=True,  # one kernel for all of a tensor's update instead of a chain of elementwise ops
         )
 
     def __len__(self) -> int:

@@ -54,8 +54,9 @@ class MallocConfig:
 
     The mapper and the SSIM loss allocate image-sized numpy and torch buffers (1-16 MB) every
     optimisation step. Under glibc's defaults the largest are mmap'd, or trimmed from the heap
-    top when freed, so every step page-faults them in again: ~2,000 minor faults and ~6 ms of
-    kernel time per mapper step at 320x240 (`rgs-edge bench mapper` prints step times). Buffers
+    top when freed, so every step page-faults them in again and spends kernel time zeroing
+    pages (tests/runtime/test_malloc.py counts the faults; `rgs-edge bench mapper` prints step
+    times). Buffers
     below mmap_threshold_mb come from the heap and are reused; at most trim_threshold_mb of free
     heap top is kept per arena before it goes back to the system. 0 = glibc's default (its
     dynamic thresholds). Ignored where the C library is not glibc."""
