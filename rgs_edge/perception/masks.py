@@ -49,6 +49,15 @@ def unletterbox(prob: np.ndarray, lb: Letterbox, model_w: int, model_h: int,
                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
 
+def components(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
+    """8-connected components of a (H,W) bool mask -> (n, including the background label 0;
+    labels (H,W) int32; stats (n,5) int32, columns as cv2.CC_STAT_*).
+
+    Grana's block-based labelling: OpenCV's default for statistics (Spaghetti) gathers them in
+    a second pass that costs more than the labelling; labels and statistics are the same."""
+    return cv2.connectedComponentsWithStatsWithAlgorithm(mask.view(np.uint8), 8, cv2.CV_32S, cv2.CCL_GRANA)[:3]
+
+
 def dilate(mask: np.ndarray, px: int) -> np.ndarray:
     """mask (H,W) bool grown by `px` pixels with a disc (0 = unchanged copy)."""
     check_array("dilate mask", mask, (None, None), np.bool_)
@@ -63,10 +72,10 @@ def remove_small(mask: np.ndarray, min_area_px: int) -> np.ndarray:
     check_array("remove_small mask", mask, (None, None), np.bool_)
     if min_area_px <= 0 or not mask.any():
         return mask.copy()
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    n, labels, stats = components(mask)
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area_px
-    return keep[labels]
+    return keep.take(labels)
 
 
 def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dilate_px: int,
@@ -79,7 +88,7 @@ def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dila
     if not mask.any():
         return mask.copy(), ()
     h, w = mask.shape
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    n, labels, stats = components(mask)
     if prob is not None:
         check_image_pair("blobs_kept mask/prob", mask, prob)
     kept = mask.copy()
@@ -116,7 +125,8 @@ def depth_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05) -
 
 
 def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
-                          ring_px: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                          ring_px: int = 10, min_part_px: int = 4
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """How much of each part's outline shows the depth step of a body in front of its background.
 
     mask (h,w) bool, depth_m (h,w) float32 (0 = no depth) -> (labels (h,w) int32 of the parts
@@ -135,6 +145,10 @@ def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
     n_ring, n_step, n_level = (np.zeros(n + 1, np.int64) for _ in range(3))
     if n == 0:
         return lab, n_ring, n_step, n_level
+    # Parts of fewer than min_part_px samples (splinters between depth jumps, often half of
+    # the parts of a person's mask) get no ring: they say nothing about a surface, and a ring
+    # each costs more than the rest of the check.
+    area = np.bincount(lab.ravel(), minlength=n + 1)
     h, w = mask.shape
     r = max(1, int(ring_px))
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
@@ -150,6 +164,8 @@ def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
         boxes[int(i)] = (max(0, ids_y.min() - r), min(h, ids_y.max() + r + 1),
                          max(0, ids_x.min() - r), min(w, ids_x.max() + r + 1))
     for i, (y0, y1, x0, x1) in boxes.items():
+        if area[i] < min_part_px:
+            continue
         part = lab[y0:y1, x0:x1] == i
         d = depth_m[y0:y1, x0:x1]
         near_in = cv2.erode(np.where(part & (d > 0), d, np.float32(np.inf)).astype(np.float32), k)
@@ -218,18 +234,18 @@ def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: flo
     check_array("fresh mask", fresh, carried.shape, np.bool_)
     if max_overlap >= 1.0 or not carried.any():
         return carried.copy()
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(carried.view(np.uint8), connectivity=8)
+    n, labels, stats = components(carried)
     area = stats[:, cv2.CC_STAT_AREA]
     inside = np.bincount(labels[fresh], minlength=n)  # only the fresh pixels: a weighted count
     keep = inside <= max_overlap * np.maximum(area, 1)  # over the whole image costs more
     keep[0] = False
-    return keep[labels]
+    return keep.take(labels)  # take: a 1-D lookup without fancy indexing's general machinery
 
 
 def blobs_as_detections(mask: np.ndarray, prob: np.ndarray | None, class_name: str,
                         class_id: int = 0) -> tuple[Detection, ...]:
     """One Detection per connected blob of `mask` (box xyxy px, score = mean prob inside)."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    n, labels, stats = components(mask)
     out = []
     for i in range(1, n):
         x, y, w, h = (int(v) for v in stats[i, :4])

@@ -15,8 +15,9 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
+from rgs_edge.perception.masks import components
 from rgs_edge.perception.motion_flow import flow_moving, flow_residual_px
-from rgs_edge.perception.warp import project_depth
+from rgs_edge.perception.warp import project_depth_dense
 
 
 def depth_residual(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.ndarray,
@@ -24,23 +25,20 @@ def depth_residual(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: 
     """(H,W) float32 residual z_ref_near - z_pred (m): positive = the current point is in front
     of everything the reference saw there (it moved in). NaN where undecidable (no depth, out of
     view). z_ref_near = nearest valid reference depth in the 3x3 neighbourhood (edge tolerant).
-    proj: warp.project_depth(depth_cur_m, T_ref_cur, K) when the caller has it already."""
+    proj: warp.project_depth_dense(depth_cur_m, T_ref_cur, K) when the caller has it already."""
     check_array("depth_cur_m", depth_cur_m, (None, None), np.float32)
     check_image_pair("motion depth cur/ref", depth_cur_m, depth_ref_m)
     h, w = depth_cur_m.shape
-    res = np.full((h, w), np.nan, np.float32)
-    ys, xs, u, v, z = proj if proj is not None else project_depth(depth_cur_m, T_ref_cur, K)
-    if ys.size == 0:
-        return res
+    u, v, z = proj if proj is not None else project_depth_dense(depth_cur_m, T_ref_cur, K)
     ui, vi = np.rint(u), np.rint(v)
-    ok = np.isfinite(ui) & (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    with np.errstate(invalid="ignore"):  # NaN (no depth) compares False: not ok
+        ok = (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
     # Nearest valid reference surface around each pixel: invalid (0) never wins the min.
     ref = np.where(depth_ref_m > 0, depth_ref_m, np.inf).astype(np.float32)
     ref_near = cv2.erode(ref, np.ones((3, 3), np.uint8))
-    zr = ref_near[vi[ok].astype(np.int64), ui[ok].astype(np.int64)]
-    r = np.where(np.isfinite(zr), zr - z[ok], np.nan)
-    res[ys[ok], xs[ok]] = r
-    return res
+    zr = ref_near.ravel().take(np.where(ok, vi * w + ui, 0).astype(np.intp))
+    ok &= np.isfinite(zr)
+    return np.where(ok, zr - z, np.nan).astype(np.float32)
 
 
 def moving_pixels(residual_m: np.ndarray, depth_cur_m: np.ndarray, thr_m: float) -> np.ndarray:
@@ -54,14 +52,14 @@ def regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int]:
     """Open (3x3) then label 8-connected regions >= min_region_px -> (labels (H,W) int32, n)."""
     check_array("regions mask", mask, (None, None), np.bool_)
     m = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    n, lab, stats = components(m.view(bool))
     keep = np.zeros(n, np.int32)
     k = 0
     for i in range(1, n):
         if stats[i, cv2.CC_STAT_AREA] >= min_region_px:
             k += 1
             keep[i] = k
-    return keep[lab], k
+    return keep.take(lab), k
 
 
 def surface_segments(depth_m: np.ndarray, K: np.ndarray, rel_jump: float = 0.03,
@@ -139,7 +137,7 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
     else:
         dc, dr, Ks = depth_cur_m, depth_ref_m, K
     dc = np.ascontiguousarray(dc)
-    proj = project_depth(dc, T_ref_cur, Ks)  # shared by the depth and the flow test
+    proj = project_depth_dense(dc, T_ref_cur, Ks)  # shared by the depth and the flow test
     mov = moving_pixels(depth_residual(dc, np.ascontiguousarray(dr), T_ref_cur, Ks, proj), dc, thr_m)
     if flow_px > 0 and gray_cur is not None and gray_ref is not None:
         check_image_pair("motion gray/depth", gray_cur, depth_cur_m)

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
-from rgs_edge.perception.warp import project_depth
+from rgs_edge.perception.warp import project_depth_dense
 
 # Residuals (px at the check's resolution) that a small pose error explains; only these enter
 # the debias median. A larger uniform shift is a tracking failure, not something to correct
@@ -42,16 +42,15 @@ def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium
 def predicted_flow(depth_cur_m: np.ndarray, T_ref_cur: np.ndarray, K: np.ndarray, proj=None) -> np.ndarray:
     """(H,W,2) float32 flow a static world shows from the current to the reference frame (px);
     NaN where the current depth is invalid or the point leaves the reference view.
-    proj: warp.project_depth(depth_cur_m, T_ref_cur, K) when the caller has it already."""
+    proj: warp.project_depth_dense(depth_cur_m, T_ref_cur, K) when the caller has it already."""
     check_array("flow depth_cur_m", depth_cur_m, (None, None), np.float32)
     h, w = depth_cur_m.shape
-    out = np.full((h, w, 2), np.nan, np.float32)
-    ys, xs, u, v, z = proj if proj is not None else project_depth(depth_cur_m, T_ref_cur, K)
-    if ys.size == 0:
-        return out
-    ok = np.isfinite(u) & np.isfinite(v) & (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-    out[ys[ok], xs[ok], 0] = u[ok] - xs[ok]
-    out[ys[ok], xs[ok], 1] = v[ok] - ys[ok]
+    u, v, z = proj if proj is not None else project_depth_dense(depth_cur_m, T_ref_cur, K)
+    with np.errstate(invalid="ignore"):  # NaN (no depth) compares False: not ok
+        ok = (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    out = np.empty((h, w, 2), np.float32)
+    out[..., 0] = np.where(ok, u - np.arange(w, dtype=np.float64), np.nan)
+    out[..., 1] = np.where(ok, v - np.arange(h, dtype=np.float64)[:, None], np.nan)
     return out
 
 

@@ -30,14 +30,24 @@ def transform_project(P_src: np.ndarray, T_dst_src: np.ndarray, K: np.ndarray
     return u, v, z
 
 
-def project_depth(depth_m: np.ndarray, T_dst_src: np.ndarray, K: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every valid pixel of depth_m (H,W) of camera src into camera dst (same K) ->
-    (ys, xs, u, v, z), each (N,): the one projection both motion tests of a frame pair share."""
+def project_depth_dense(depth_m: np.ndarray, T_dst_src: np.ndarray, K: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pixel of depth_m (H,W) of camera src into camera dst (same K) -> (u, v, z), each
+    (H,W) float64, NaN where the depth is invalid (<= 0). Per-pixel images instead of index
+    lists: the motion tests then read and write them whole, without gathers and scatters (on
+    the check's 214x160 grid those cost more than the projection itself)."""
     check_array("project depth_m", depth_m, (None, None), np.float32)
-    ys, xs = np.nonzero(depth_m > 0)
-    u, v, z = transform_project(backproject(depth_m, K, ys, xs), T_dst_src, K)
-    return ys, xs, u, v, z
+    check_array("T_dst_src", T_dst_src, (4, 4))
+    h, w = depth_m.shape
+    z = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
+    x = (np.arange(w, dtype=np.float64) - K[0, 2]) / K[0, 0] * z
+    y = (np.arange(h, dtype=np.float64)[:, None] - K[1, 2]) / K[1, 1] * z
+    R, t = T_dst_src[:3, :3], T_dst_src[:3, 3]
+    zd = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * (R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]) / zd + K[0, 2]
+        v = K[1, 1] * (R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]) / zd + K[1, 2]
+    return u, v, zd
 
 
 def splat_zbuffer(u: np.ndarray, v: np.ndarray, z: np.ndarray, h: int, w: int

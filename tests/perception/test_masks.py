@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.perception.masks import drop_flush_blobs, outline_step_fraction
+from rgs_edge.perception.masks import components, drop_flush_blobs, outline_step_fraction
 
 
 def _room(h=120, w=160):
@@ -119,3 +120,25 @@ def test_a_person_cut_by_the_image_edge_and_covered_in_part_is_kept_with_keep_bo
     _, _, poster = _room()
     kept, dropped = drop_flush_blobs(seen | poster, depth, 0.1, 0.15, step=2, keep_border=True)
     assert dropped == 1 and kept[seen].all() and not (kept & poster).any()
+
+
+def test_a_splinter_of_a_few_samples_gets_no_ring_and_is_never_dropped():
+    depth, person, poster = _room()
+    splinter = np.zeros_like(person)
+    splinter[10:12, 140] = True  # 2 px on the wall, flush: a ring would call it a picture
+    lab, n_ring, _, _ = outline_step_fraction(person | splinter, depth, 0.1, min_part_px=4)
+    assert n_ring[lab[10, 140]] == 0 and n_ring[lab[60, 30]] > 20
+    lab, n_ring, _, _ = outline_step_fraction(person | splinter, depth, 0.1, min_part_px=1)
+    assert n_ring[lab[10, 140]] > 0  # the cut-off is what spares it
+    kept, dropped = drop_flush_blobs(person | splinter, depth, 0.1, 0.15, step=1)
+    assert dropped == 0 and kept[10, 140]
+
+
+def test_components_are_opencvs_default_labelling():
+    rng = np.random.default_rng(5)
+    m = cv2.dilate((rng.random((120, 160)) > 0.995).astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    n, lab, stats = components(m)
+    n0, lab0, stats0, _ = cv2.connectedComponentsWithStats(m.view(np.uint8), connectivity=8)
+    assert n == n0 > 5
+    np.testing.assert_array_equal(lab, lab0)
+    np.testing.assert_array_equal(stats, stats0)

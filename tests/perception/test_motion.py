@@ -99,3 +99,4 @@ def test_motion_iou_on_appearing_person():
     d_ref, d_cur, id_cur, T = _pair(pose(), pose(tx=0.05), [WALL], [WALL, PERSON])
     mov = motion_mask(d_cur, d_ref, T, K, 0.06, 40)
     assert mask_iou(mov, id_cur == 1) > 0.9
+

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -108,3 +109,22 @@ def test_region_cut_by_the_image_edge_continues_beyond_it():
     b = propagate_mask(inner, depth_box, pose(tx=0.1), K, 1, stride=1, border_px=24).dynamic
     assert a.any()
     np.testing.assert_array_equal(a, b)
+
+
+def test_dense_projection_is_the_pointwise_one_with_nan_where_no_depth():
+    from rgs_edge.perception.warp import backproject, project_depth_dense, transform_project
+
+    rng = np.random.default_rng(11)
+    depth = rng.uniform(0.5, 4.0, (48, 64)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = 0.0
+    K = np.array([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]])
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(np.array([0.05, -0.1, 0.02]))[0]
+    T[:3, 3] = [0.1, -0.05, 0.2]
+    u, v, z = project_depth_dense(depth, T, K)
+    ys, xs = np.nonzero(depth > 0)
+    u0, v0, z0 = transform_project(backproject(depth, K, ys, xs), T, K)
+    for got, want in ((u, u0), (v, v0), (z, z0)):
+        assert got.shape == depth.shape
+        np.testing.assert_allclose(got[ys, xs], want, rtol=1e-12, atol=1e-9)
+        assert np.isnan(got[depth <= 0]).all()
