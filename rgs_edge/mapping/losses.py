@@ -93,7 +93,14 @@ def photometric_loss_torch(render: torch.Tensor, target: torch.Tensor, mask: tor
 
 
 def depth_l1(depth_render: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-    """Mean |rendered - measured| depth (m) over pixels with depth > 0 (and mask)."""
+    """Mean |rendered - measured| depth (m) over pixels with depth > 0 (and mask (H,W) bool).
+    CPU float32 takes the fused numba pass of photometric_cpu.py (same value and gradient)."""
+    if (depth_render.device.type == "cpu" and depth_m.device.type == "cpu" and depth_render.dtype == torch.float32
+            and depth_m.dtype == torch.float32 and not depth_m.requires_grad and depth_render.dim() == 2
+            and (mask is None or (mask.device.type == "cpu" and mask.dtype == torch.bool))):
+        from rgs_edge.mapping.photometric_cpu import depth_l1_cpu
+
+        return depth_l1_cpu(depth_render, depth_m, mask)
     valid = depth_m > 0
     if mask is not None:
         valid = valid & mask

@@ -429,8 +429,9 @@ class GaussianMapper:
         return float(loss.detach())
 
     def _working_set_bytes(self, out) -> int:
-        vis = int((out.radii > 0).sum())
-        r = float(out.radii[out.radii > 0].float().mean()) if vis else 0.0
+        radii = out.radii.detach().cpu().numpy()  # numpy: a few torch reductions cost ~0.4 ms a step
+        vis = int(np.count_nonzero(radii))
+        r = float(radii.sum()) / vis if vis else 0.0
         ts = self.raster.tile_size
         pairs = vis * (2 * r / ts + 1) ** 2
         if self.raster.backend == "cpu":

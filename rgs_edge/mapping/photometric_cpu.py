@@ -7,7 +7,9 @@ forward pass has the blurred moments: dL/dssim at a pixel is -l w / sum(w), dL/d
 (SSIM from the moments and its moment gradients in one pass over the pixels, the L1 term folded
 into the final image gradient) and backward only scales it: torch's graph of ~15 elementwise
 ops, the SSIM map and its weighted means cost as much again as the SSIM kernels themselves.
-The sums are those of ssim_cpu (same moments, same separable blur, zero padding).
+The sums are those of ssim_cpu (same moments, same separable blur, zero padding). The depth
+term, losses.depth_l1, is fused the same way (depth_l1_cpu): its value and gradient in one pass
+instead of five image-sized torch ops and their backward.
 """
 
 from __future__ import annotations
@@ -114,3 +116,48 @@ def photometric_loss_cpu(render: torch.Tensor, target: torch.Tensor, mask: torch
         wgt = np.ascontiguousarray(mask.detach().numpy(), dtype=np.float32)
     return _PhotometricLoss.apply(render, target.detach(), wgt, float(ssim_lambda),
                                   np.ascontiguousarray(window, dtype=np.float32))
+
+
+@numba.njit(**_JIT)
+def _depth_l1_sum_and_grad(r, d, valid_in, has_mask):
+    """r rendered, d measured depth (H,W) f32, valid_in (H,W) bool (read when has_mask) ->
+    (sum |r - d| over pixels with d > 0 (and valid_in), their count, sign(r - d) there (H,W))."""
+    h, w = r.shape
+    g = np.zeros((h, w), np.float32)
+    total = 0.0
+    n = 0
+    for i in range(h):
+        for j in range(w):
+            if d[i, j] > 0 and (not has_mask or valid_in[i, j]):
+                e = r[i, j] - d[i, j]
+                total += abs(e)
+                n += 1
+                g[i, j] = np.float32(1.0) if e > 0 else (np.float32(-1.0) if e < 0 else np.float32(0.0))
+    return total, n, g
+
+
+class _DepthL1(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, render, depth_m, valid, has_mask: bool):
+        r = np.ascontiguousarray(render.detach().numpy(), dtype=np.float32)
+        d = np.ascontiguousarray(depth_m.numpy(), dtype=np.float32)
+        total, n, g = _depth_l1_sum_and_grad(r, d, valid, has_mask)
+        den = max(float(n), 1.0)  # masked_mean's clamp_min(1)
+        ctx.grad = g / np.float32(den)
+        return torch.tensor(total / den, dtype=render.dtype)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        return torch.from_numpy(ctx.grad) * grad_out, None, None, None
+
+
+def depth_l1_cpu(render: torch.Tensor, depth_m: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """losses.depth_l1 for CPU float32 (H,W) depth images, differentiable in `render` only;
+    mask (H,W) bool or None."""
+    if render.dim() != 2 or tuple(render.shape) != tuple(depth_m.shape):
+        raise ShapeError(f"depth_l1_cpu: render and depth_m must both be (H,W), got {tuple(render.shape)} "
+                         f"and {tuple(depth_m.shape)}")
+    if mask is not None and tuple(mask.shape) != tuple(render.shape):
+        raise ShapeError(f"depth_l1_cpu: mask must be {tuple(render.shape)}, got {tuple(mask.shape)}")
+    valid = np.ones((1, 1), np.bool_) if mask is None else np.ascontiguousarray(mask.numpy(), dtype=np.bool_)
+    return _DepthL1.apply(render, depth_m.detach(), valid, mask is not None)

@@ -78,37 +78,49 @@ def rasterize_cpu(g: Gaussians, cam: Camera, settings: RasterSettings = RasterSe
         means2d, z, conics, radii = project_ewa(g, cam, settings)
     else:
         means2d, z, conics, radii = project_ewa_cpu(g.means, g.log_scales, g.quats_wxyz, cam, settings)
-    colors = view_colors(g, cam.T_cw)
-    feats = torch.cat([colors, z[:, None], torch.ones_like(z)[:, None]], -1)  # rgb, z, 1
-    img = _Composite.apply(means2d, conics, torch.sigmoid(g.logit_opacities), feats, radii, z.detach(),
-                           cam.width, cam.height, settings)
-    acc = img[..., 4]
-    bg = torch.tensor(settings.background, device=img.device, dtype=img.dtype)
-    rgb = img[..., :3] + (1.0 - acc)[..., None] * bg
-    return RenderOut(rgb=rgb, depth=img[..., 3], alpha=acc, means2d=means2d, radii=radii)
+    rgb, depth, acc = _Composite.apply(means2d, conics, g.logit_opacities, view_colors(g, cam.T_cw), z, radii,
+                                       cam.width, cam.height, settings)
+    return RenderOut(rgb=rgb, depth=depth, alpha=acc, means2d=means2d, radii=radii)
 
 
 def _f32(t: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)
 
 
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    """float32 logistic without overflow (exp of -|x| only), as torch.sigmoid."""
+    e = np.exp(-np.abs(x))
+    return np.where(x >= 0, 1.0 / (1.0 + e), e / (1.0 + e)).astype(np.float32)
+
+
 class _Composite(torch.autograd.Function):
-    """(means2d (N,2), conics (N,3), opacities (N,), feats (N,F)) -> image (H,W,F)."""
+    """(means2d (N,2), conics (N,3), logit_opacities (N,), colors (N,3), z (N,)) -> (rgb (H,W,3)
+    over the background, depth (H,W) = sum w z, alpha (H,W)).
+
+    The opacity's sigmoid, the per-Gaussian features (rgb, z, 1) and the background blend are
+    done here in numpy, forward and backward, instead of as autograd ops around the kernels:
+    each of those is a graph node with its own image- or Gaussian-sized buffers, and together
+    they cost more than the projection."""
 
     @staticmethod
-    def forward(ctx, means2d, conics, opacities, feats, radii, z, width: int, height: int,
+    def forward(ctx, means2d, conics, logit_opacities, colors, z, radii, width: int, height: int,
                 settings: RasterSettings):
         k = _kernels()
         ts = settings.tile_size
-        params = np.empty((means2d.shape[0], 6), np.float32)
+        n = means2d.shape[0]
+        params = np.empty((n, 6), np.float32)
         params[:, 0:2] = _f32(means2d)
         params[:, 2:5] = _f32(conics)
-        params[:, 5] = _f32(opacities)
-        feats_np = _f32(feats)
+        params[:, 5] = _sigmoid(_f32(logit_opacities))
+        z_np = _f32(z)
+        feats_np = np.empty((n, 5), np.float32)  # rgb, z, 1: colour, depth and alpha in one pass
+        feats_np[:, 0:3] = _f32(colors)
+        feats_np[:, 3] = z_np
+        feats_np[:, 4] = 1.0
         radii_np = np.ascontiguousarray(radii.cpu().numpy(), dtype=np.int64)
         with span("mapper.raster.bin"):
             ext = k.alpha_extents(params)
-            tile_start, glist = k.bin_tiles(params, ext, radii_np, _f32(z), width, height, ts)
+            tile_start, glist = k.bin_tiles(params, ext, radii_np, z_np, width, height, ts)
         threads = _n_threads(settings.threads)
         shares = _split_tiles(tile_start, threads)
         out = np.zeros((height, width, feats_np.shape[1]), np.float32)
@@ -122,15 +134,29 @@ class _Composite(torch.autograd.Function):
 
         with span("mapper.raster.forward"):
             _run(fwd, shares, threads)
-        ctx.state = (params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads)
-        ctx.dtype = means2d.dtype
-        return torch.from_numpy(out).to(means2d.dtype)
+        bg = np.asarray(settings.background, np.float32)
+        acc = out[..., 4]
+        rgb = out[..., :3] + (1.0 - acc)[..., None] * bg
+        ctx.state = (params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads,
+                     bg)
+        ctx.dtype = dt = means2d.dtype
+        return (torch.from_numpy(rgb).to(dt), torch.from_numpy(np.ascontiguousarray(out[..., 3])).to(dt),
+                torch.from_numpy(np.ascontiguousarray(acc)).to(dt))
 
     @staticmethod
-    def backward(ctx, dout):
+    def backward(ctx, d_rgb, d_depth, d_alpha):
         k = _kernels()
-        params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads = ctx.state
-        dout_np = _f32(dout)
+        params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads, bg = \
+            ctx.state
+        dout_np = np.zeros((height, width, 5), np.float32)
+        if d_rgb is not None:
+            g = _f32(d_rgb)
+            dout_np[..., :3] = g
+            dout_np[..., 4] = -(g @ bg)  # rgb = img + (1 - alpha) bg
+        if d_depth is not None:
+            dout_np[..., 3] = _f32(d_depth)
+        if d_alpha is not None:
+            dout_np[..., 4] += _f32(d_alpha)
         rows = np.zeros((glist.shape[0], k.N_GRAD + feats_np.shape[1]), np.float32)
 
         def bwd(share):
@@ -140,6 +166,10 @@ class _Composite(torch.autograd.Function):
         with span("mapper.raster.backward"):
             _run(bwd, shares, threads)
         with span("mapper.raster.reduce"):
-            grad = torch.from_numpy(k.reduce_rows(rows, glist, params.shape[0])).to(ctx.dtype)
-        n_g = k.N_GRAD
-        return (grad[:, 0:2], grad[:, 2:5], grad[:, 5], grad[:, n_g:], None, None, None, None, None)
+            grad = k.reduce_rows(rows, glist, params.shape[0])
+        n_g, dt = k.N_GRAD, ctx.dtype
+        op = params[:, 5]
+        d_logit = grad[:, 5] * op * (1.0 - op)  # sigmoid'
+        t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dt)  # noqa: E731
+        return (t(grad[:, 0:2]), t(grad[:, 2:5]), t(d_logit), t(grad[:, n_g:n_g + 3]), t(grad[:, n_g + 3]),
+                None, None, None, None)

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.mapping.losses import _window_np, masked_mean, photometric_loss, ssim_map_torch
-from rgs_edge.mapping.photometric_cpu import photometric_loss_cpu
+from rgs_edge.mapping.losses import _window_np, depth_l1, masked_mean, photometric_loss, ssim_map_torch
+from rgs_edge.mapping.photometric_cpu import depth_l1_cpu, photometric_loss_cpu
 
 GRAD_TOL = 1e-3  # relative L2 norm
 LOSS_TOL = 1e-5  # relative
@@ -90,3 +90,38 @@ def test_shape_mismatches_are_shape_errors():
         photometric_loss_cpu(torch.zeros(8, 8, 3), torch.zeros(8, 9, 3), None, 0.2, w)
     with pytest.raises(ShapeError, match="mask must be"):
         photometric_loss_cpu(torch.zeros(8, 8, 3), torch.zeros(8, 8, 3), torch.ones(8, 9), 0.2, w)
+
+
+def _depth_oracle(render, depth_m, mask):
+    """losses.depth_l1 in torch ops."""
+    valid = depth_m > 0
+    if mask is not None:
+        valid = valid & mask
+    return masked_mean((render - depth_m).abs(), valid)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("with_mask", [False, True])
+def test_fused_depth_l1_matches_torch_ops(seed, with_mask):
+    gen = torch.Generator().manual_seed(seed)
+    depth = 0.5 + 3.0 * torch.rand(37, 53, generator=gen)
+    depth[torch.rand(37, 53, generator=gen) < 0.2] = 0.0  # no depth: not scored
+    render = depth + 0.1 * torch.randn(37, 53, generator=gen)
+    render[:5, :5] = depth[:5, :5]  # |r - d| = 0: abs's gradient is 0 there
+    mask = torch.rand(37, 53, generator=gen) > 0.4 if with_mask else None
+    values, grads = [], []
+    for fn in (_depth_oracle, depth_l1_cpu):
+        r = render.clone().requires_grad_(True)
+        loss = fn(r, depth, mask)
+        (1.7 * loss).backward()
+        values.append(float(loss.detach()))
+        grads.append(r.grad)
+    assert values[1] == pytest.approx(values[0], rel=LOSS_TOL)
+    assert _rel(grads[1], grads[0]) < GRAD_TOL
+    r = render.clone().requires_grad_(True)
+    loss = depth_l1(r, depth, mask)  # the mapper's call takes the fused pass
+    assert "DepthL1" in type(loss.grad_fn).__name__
+    # nothing valid: 0, as masked_mean's clamp gives
+    assert float(depth_l1_cpu(render, torch.zeros_like(depth), mask)) == 0.0
+    with pytest.raises(ShapeError, match="render and depth_m"):
+        depth_l1_cpu(render, depth[:-1], None)
