@@ -183,6 +183,12 @@ def cmd_bench(args) -> int:
     gen = Generated(pick(args.variant, d.variant), d.frames if args.what == "soak" else pick(args.frames, d.frames),
                     seed, pick(args.width, d.width), pick(args.height, d.height))
     kw = {"n_frames": pick(args.frames, mod.SOAK_FRAMES)} if args.what == "soak" else {}
+    if args.against is not None:
+        if args.what != "tracker":
+            from rgs_edge.errors import BenchError
+
+            raise BenchError(f"bench {args.what}: --against is an option of bench tracker only")
+        kw["against"] = args.against
     if args.what == "pipeline" and args.runs:
         kw["runs"] = tuple(k.strip() for k in args.runs.split(",") if k.strip())
     res = getattr(mod, f"bench_{args.what}")(cfg, out, source=args.source, gen=gen, **kw)
@@ -323,6 +329,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     s.add_argument("--dry-run", action="store_true",
                    help="device: the tiny CPU sizes even where CUDA is present")
+    s.add_argument("--against", default=None, metavar="REV",
+                   help="bench tracker: also run git revision REV's own perception and CPU profile on "
+                        "every sequence, scored alike (e.g. the commit before a change)")
     s.add_argument("--runs", default=None,
                    help="bench pipeline: which runs, comma-separated among off,on,realtime (default all)")
     s.set_defaults(func=cmd_bench)

@@ -39,6 +39,10 @@ class OutputError(RgsEdgeError):
     errno: int | None = None
 
 
+class BenchError(RgsEdgeError):
+    """A benchmark cannot run as asked (names the option or revision and what to do)."""
+
+
 class StageError(RgsEdgeError):
     """A pipeline stage raised; carries the stage name and the original cause.
 

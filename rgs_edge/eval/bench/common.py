@@ -30,12 +30,21 @@ class RunScore:
 def run_and_score(cfg, seq: Path, out: Path, masks: Path | None) -> RunScore:
     """Run `cfg` on TUM-layout `seq` into `out` (masks: external masks dir or None) -> ATE RMSE,
     counts, tracker p50 and the recall/IoU of the masks the tracker used against seq/masks_gt."""
-    from rgs_edge.eval.trajectory_metrics import evaluate_trajectory
     from rgs_edge.runtime.supervisor import run_pipeline
 
     seq, out = Path(seq), Path(out)
     summary = run_pipeline(cfg, f"tum:{seq}", out, masks_dir=masks, progress=False, save_masks=True,
                            overwrite=True)  # a benchmark's own scratch
+    return score_run(seq, out, summary.describe())
+
+
+def score_run(seq: Path, out: Path, summary: str) -> RunScore:
+    """A finished run in `out` on TUM-layout `seq`: its trajectory.txt against the ground truth,
+    its counts (run.json) and timings (report.json) where present, and its saved masks (out/masks)
+    against seq/masks_gt."""
+    from rgs_edge.eval.trajectory_metrics import evaluate_trajectory
+
+    seq, out = Path(seq), Path(out)
     r = evaluate_trajectory(seq / "groundtruth.txt", out / "trajectory.txt")
     counts: dict = {}
     guard = None
@@ -50,7 +59,7 @@ def run_and_score(cfg, seq: Path, out: Path, masks: Path | None) -> RunScore:
         perc_cpu = (stages.get("perception", {}).get("cpu") or {}).get("mean")
     return RunScore(ate_rmse_cm=r.rmse_cm, n_matched=r.n_matched, frames_tracked=counts.get("frames_tracked"),
                     frames_lost=counts.get("frames_lost"), keyframes=counts.get("keyframes"), tracker_p50_ms=p50,
-                    masks=score_mask_dir(out / "masks", seq / "masks_gt"), summary=summary.describe(),
+                    masks=score_mask_dir(out / "masks", seq / "masks_gt"), summary=summary,
                     ate_max_cm=float(r.max_cm), pose_guard_rejections=guard, perception_cpu_ms=perc_cpu)
 
 

@@ -12,6 +12,10 @@ trajectory.txt), dynamic-pixel recall pooled / per frame / worst frame, static p
 of the image), pose-guard rejections and the perception thread's CPU per frame; then every frame
 above FAR_CM with why (eval/bench/tracker_frames.py), a picture of each (frame | the run's mask |
 ground-truth mask) in OUT/tracker/frames_above_<FAR_CM>cm/.
+
+--against REV adds, on every sequence, a row of revision REV's own perception and tracker (its
+code and its CPU profile, mapping off; eval/bench/revision.py), scored by the same functions:
+the "no worse than before" comparison of a change, side by side.
 """
 
 from __future__ import annotations
@@ -57,10 +61,11 @@ class TrackerBench:
 
 
 def bench_tracker(cfg, out: Path, source: str | None = None, gen: Generated = DEFAULT,
-                  seq_root: Path | None = None, alone: bool = True) -> TrackerBench:
+                  seq_root: Path | None = None, alone: bool = True, against: str | None = None) -> TrackerBench:
     """cfg: the RunConfig of the profile; out: benchmark folder (runs, sequences, accuracy.json);
     source: a sequence spec instead of the generated ones; gen: the generated dynamic sequence
-    (the static one has the same frames, seed and size); alone: also time the tracker alone."""
+    (the static one has the same frames, seed and size); alone: also time the tracker alone;
+    against: a git revision whose own perception runs beside this one's on every sequence."""
     from rgs_edge.eval.bench.tracker_alone import bench_tracker_alone
 
     out = Path(out)
@@ -94,6 +99,14 @@ def bench_tracker(cfg, out: Path, source: str | None = None, gen: Generated = DE
     rows.append(row(dyn_name, "no masks", base, dyn, out / f"{dyn_name}_none", None))
     if own:
         rows.append(row(dyn_name, own_name, cfg, dyn, out / f"{dyn_name}_own", None))
+    if against is not None:
+        from rgs_edge.eval.bench.revision import check_imports_from, export_revision, run_at_revision
+
+        sha, src = export_revision(against, out / "revisions")
+        check_imports_from(src)
+        for name, seq in seqs.items():
+            score = run_at_revision(src, seq, out / f"{name}_at_{sha[:8]}")
+            rows.append(TrackerRow(name, f"own perception @{sha[:8]}", score))
     what = f"{source}" if source is not None else \
         f"unseen generated sequences ({gen.frames} frames, {gen.width}x{gen.height}, 30 Hz, seed {gen.seed})"
     res = TrackerBench(f"Tracker accuracy on {what}", rows)
