@@ -135,41 +135,43 @@ class _Composite(torch.autograd.Function):
         with span("mapper.raster.forward"):
             _run(fwd, shares, threads)
         bg = np.asarray(settings.background, np.float32)
-        acc = out[..., 4]
-        rgb = out[..., :3] + (1.0 - acc)[..., None] * bg
+        rgb, depth, acc = k.split_over_background(out, bg)
         ctx.state = (params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads,
                      bg)
         ctx.dtype = dt = means2d.dtype
-        return (torch.from_numpy(rgb).to(dt), torch.from_numpy(np.ascontiguousarray(out[..., 3])).to(dt),
-                torch.from_numpy(np.ascontiguousarray(acc)).to(dt))
+        return torch.from_numpy(rgb).to(dt), torch.from_numpy(depth).to(dt), torch.from_numpy(acc).to(dt)
 
     @staticmethod
     def backward(ctx, d_rgb, d_depth, d_alpha):
         k = _kernels()
         params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads, bg = \
             ctx.state
-        dout_np = np.zeros((height, width, 5), np.float32)
-        if d_rgb is not None:
-            g = _f32(d_rgb)
-            dout_np[..., :3] = g
-            dout_np[..., 4] = -(g @ bg)  # rgb = img + (1 - alpha) bg
-        if d_depth is not None:
-            dout_np[..., 3] = _f32(d_depth)
-        if d_alpha is not None:
-            dout_np[..., 4] += _f32(d_alpha)
-        rows = np.zeros((glist.shape[0], k.N_GRAD + feats_np.shape[1]), np.float32)
+        none = np.zeros((1, 1, 3), np.float32)
+        dout_np = k.join_over_background(none if d_rgb is None else _f32(d_rgb),
+                                         none[..., 0] if d_depth is None else _f32(d_depth),
+                                         none[..., 0] if d_alpha is None else _f32(d_alpha), bg,
+                                         d_rgb is not None, d_depth is not None, d_alpha is not None)
+        n_cols = k.N_GRAD + feats_np.shape[1]
+        if len(shares) <= 1:  # one thread: into the Gaussians' rows directly, in tile order
+            grad = np.zeros((params.shape[0], n_cols), np.float32)
+            with span("mapper.raster.backward"):
+                for share in shares:
+                    k.backward_tiles(params, feats_np, ext, tile_start, glist, share, T_final, n_last, dout_np,
+                                     width, height, ts, grad, True)
+        else:  # threads write disjoint per-pair rows, summed per Gaussian in list order
+            rows = np.zeros((glist.shape[0], n_cols), np.float32)
 
-        def bwd(share):
-            k.backward_tiles(params, feats_np, ext, tile_start, glist, share, T_final, n_last, dout_np, width,
-                             height, ts, rows)
+            def bwd(share):
+                k.backward_tiles(params, feats_np, ext, tile_start, glist, share, T_final, n_last, dout_np, width,
+                                 height, ts, rows, False)
 
-        with span("mapper.raster.backward"):
-            _run(bwd, shares, threads)
-        with span("mapper.raster.reduce"):
-            grad = k.reduce_rows(rows, glist, params.shape[0])
+            with span("mapper.raster.backward"):
+                _run(bwd, shares, threads)
+            with span("mapper.raster.reduce"):
+                grad = k.reduce_rows(rows, glist, params.shape[0])
         n_g, dt = k.N_GRAD, ctx.dtype
         op = params[:, 5]
         d_logit = grad[:, 5] * op * (1.0 - op)  # sigmoid'
-        t = lambda a: torch.from_numpy(np.ascontiguousarray(a)).to(dt)  # noqa: E731
-        return (t(grad[:, 0:2]), t(grad[:, 2:5]), t(d_logit), t(grad[:, n_g:n_g + 3]), t(grad[:, n_g + 3]),
+        g_t = torch.from_numpy(grad).to(dt)
+        return (g_t[:, 0:2], g_t[:, 2:5], torch.from_numpy(d_logit).to(dt), g_t[:, n_g:n_g + 3], g_t[:, n_g + 3],
                 None, None, None, None)

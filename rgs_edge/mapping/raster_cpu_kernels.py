@@ -22,9 +22,9 @@ Forward (per tile; callers split the tiles over threads, the kernels release the
 back, a pixel stops once its transmittance would fall below t_min (3DGS's rule: the Gaussian that
 would cross it is not composited, nor any later one); the tile stops when all its pixels have
 (checked every few Gaussians). Backward walks the same list in reverse from the last entry any
-pixel composited, recovering T by division (as 3DGS's CUDA kernel does); each (tile, Gaussian)
-pair's gradient goes into its own row, so tiles never share memory, and the rows are summed per
-Gaussian once at the end.
+pixel composited, recovering T by division (as 3DGS's CUDA kernel does); with several threads
+each (tile, Gaussian) pair's gradient goes into its own row, so tiles never share memory, and the
+rows are summed per Gaussian once at the end; one thread adds into the Gaussian's row directly.
 """
 
 from __future__ import annotations
@@ -411,7 +411,8 @@ def _backward_run(st, start, stop, u, v, hA, nB, hC, op, pos, f0, f1, f2, f3, f4
 
 
 @numba.njit(**_JIT_SUM)
-def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last, dout, width, height, ts, rows, st):
+def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last, dout, width, height, ts, rows, st,
+                   direct):
     tiles_x = (width + ts - 1) // ts
     ox = (tile % tiles_x) * ts
     oy = (tile // tiles_x) * ts
@@ -472,29 +473,44 @@ def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last,
             d3 += r[9]
             d4 += r[10]
         # exponent = -(A dx^2 + 2B dx dy + C dy^2) / 2 with dx = x - u, dy = y - v
-        rows[k, 0] = A * sx + B * sy
-        rows[k, 1] = B * sx + C * sy
-        rows[k, 2] = half * sxx
-        rows[k, 3] = -sxy
-        rows[k, 4] = half * syy
-        rows[k, 5] = s1 / op
-        rows[k, N_GRAD + 0] = d0
-        rows[k, N_GRAD + 1] = d1
-        rows[k, N_GRAD + 2] = d2
-        rows[k, N_GRAD + 3] = d3
-        rows[k, N_GRAD + 4] = d4
+        if direct:  # one thread: straight into the Gaussian's gradient
+            rows[g, 0] += A * sx + B * sy
+            rows[g, 1] += B * sx + C * sy
+            rows[g, 2] += half * sxx
+            rows[g, 3] += -sxy
+            rows[g, 4] += half * syy
+            rows[g, 5] += s1 / op
+            rows[g, N_GRAD + 0] += d0
+            rows[g, N_GRAD + 1] += d1
+            rows[g, N_GRAD + 2] += d2
+            rows[g, N_GRAD + 3] += d3
+            rows[g, N_GRAD + 4] += d4
+        else:
+            rows[k, 0] = A * sx + B * sy
+            rows[k, 1] = B * sx + C * sy
+            rows[k, 2] = half * sxx
+            rows[k, 3] = -sxy
+            rows[k, 4] = half * syy
+            rows[k, 5] = s1 / op
+            rows[k, N_GRAD + 0] = d0
+            rows[k, N_GRAD + 1] = d1
+            rows[k, N_GRAD + 2] = d2
+            rows[k, N_GRAD + 3] = d3
+            rows[k, N_GRAD + 4] = d4
 
 
 @numba.njit(**_JIT_SUM)
-def backward_tiles(params, feats, ext, tile_start, glist, tiles, T_final, n_last, dout, width, height, ts, rows):
+def backward_tiles(params, feats, ext, tile_start, glist, tiles, T_final, n_last, dout, width, height, ts, rows,
+                   direct=False):
     """dout (H,W,5) = dL/dout -> rows (M, N_GRAD + 5) of the pairs of the listed tiles: du, dv,
     dA, dB, dC, dopacity, dfeats; row m belongs to Gaussian glist[m] (rows of different tiles
     are disjoint: threads may split `tiles`). Rows of entries no pixel composited are left as
-    they are (the caller zeroes them)."""
+    they are (the caller zeroes them). direct: rows is (N, N_GRAD + 5), one row per Gaussian,
+    added to in list order (one thread over all tiles: no per-pair rows and no reduce)."""
     st = np.empty(_N_BWD_FIELDS * PMAX, np.float32)
     for i in range(tiles.shape[0]):
         _backward_tile(params, feats, ext, tile_start, glist, tiles[i], T_final, n_last, dout, width, height, ts,
-                       rows, st)
+                       rows, st, direct)
 
 
 @numba.njit(**_JIT)
@@ -506,3 +522,47 @@ def reduce_rows(rows, glist, n):
         for c in range(rows.shape[1]):
             out[g, c] += rows[m, c]
     return out
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def split_over_background(out, bg):
+    """out (H,W,5) composited rgb, z, alpha; bg (3,) -> (rgb (H,W,3) = rgb + (1 - alpha) bg,
+    depth (H,W), alpha (H,W)), each contiguous (numpy's broadcast over the strided 5-channel
+    view costs as much as the projection)."""
+    h, w = out.shape[0], out.shape[1]
+    rgb = np.empty((h, w, 3), np.float32)
+    depth = np.empty((h, w), np.float32)
+    alpha = np.empty((h, w), np.float32)
+    for i in range(h):
+        for j in range(w):
+            a = out[i, j, 4]
+            t = np.float32(1.0) - a
+            rgb[i, j, 0] = out[i, j, 0] + t * bg[0]
+            rgb[i, j, 1] = out[i, j, 1] + t * bg[1]
+            rgb[i, j, 2] = out[i, j, 2] + t * bg[2]
+            depth[i, j] = out[i, j, 3]
+            alpha[i, j] = a
+    return rgb, depth, alpha
+
+
+@numba.njit(nogil=True, cache=True, error_model="numpy", boundscheck=False)
+def join_over_background(d_rgb, d_depth, d_alpha, bg, has_rgb, has_depth, has_alpha):
+    """The gradient of split_over_background's outputs (each read only when its has_* is True;
+    (H,W,3), (H,W), (H,W)) -> dL/dout (H,W,5)."""
+    h, w = d_rgb.shape[0], d_rgb.shape[1]
+    if not has_rgb:
+        h, w = (d_depth.shape[0], d_depth.shape[1]) if has_depth else (d_alpha.shape[0], d_alpha.shape[1])
+    dout = np.zeros((h, w, 5), np.float32)
+    for i in range(h):
+        for j in range(w):
+            if has_rgb:
+                g0, g1, g2 = d_rgb[i, j, 0], d_rgb[i, j, 1], d_rgb[i, j, 2]
+                dout[i, j, 0] = g0
+                dout[i, j, 1] = g1
+                dout[i, j, 2] = g2
+                dout[i, j, 4] = -(g0 * bg[0] + g1 * bg[1] + g2 * bg[2])
+            if has_depth:
+                dout[i, j, 3] = d_depth[i, j]
+            if has_alpha:
+                dout[i, j, 4] += d_alpha[i, j]
+    return dout

@@ -17,6 +17,7 @@ GRAD_TOL = 1e-3
 
 
 def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
+    a, b = a.detach(), b.detach()
     return float((a - b).norm() / b.norm().clamp_min(1e-30))
 
 
@@ -115,7 +116,12 @@ def test_thread_count_does_not_change_the_result():
     one, g1 = _render_and_grads(g, CAM, RasterSettings(backend="cpu", threads=1), w)
     three, g3 = _render_and_grads(g, CAM, RasterSettings(backend="cpu", threads=3), w)
     assert torch.equal(one.rgb, three.rgb)
-    assert torch.equal(g1["means"], g3["means"])
+    # One thread adds into each Gaussian's gradient directly, several sum per-pair rows: the
+    # same terms in another order, equal to float rounding.
+    for name in ("means", "log_scales", "quats_wxyz", "logit_opacities", "sh_dc"):
+        assert _rel(g1[name], g3[name]) < 1e-6, name
+    three_again, g3b = _render_and_grads(g, CAM, RasterSettings(backend="cpu", threads=3), w)
+    assert torch.equal(g3["means"], g3b["means"])  # and each thread count is deterministic
 
 
 def test_empty_and_all_culled_scenes_render_background():
