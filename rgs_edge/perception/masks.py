@@ -234,12 +234,17 @@ def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: flo
     check_array("fresh mask", fresh, carried.shape, np.bool_)
     if max_overlap >= 1.0 or not carried.any():
         return carried.copy()
-    n, labels, stats = components(carried)
+    # Inside the carried mask's bounding box only: its regions lie in it whole.
+    rows, cols = np.flatnonzero(carried.any(axis=1)), np.flatnonzero(carried.any(axis=0))
+    box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    n, labels, stats = components(np.ascontiguousarray(carried[box]))
     area = stats[:, cv2.CC_STAT_AREA]
-    inside = np.bincount(labels[fresh], minlength=n)  # only the fresh pixels: a weighted count
+    inside = np.bincount(labels[fresh[box]], minlength=n)  # only the fresh pixels: a weighted count
     keep = inside <= max_overlap * np.maximum(area, 1)  # over the whole image costs more
     keep[0] = False
-    return keep.take(labels)  # take: a 1-D lookup without fancy indexing's general machinery
+    out = np.zeros_like(carried)
+    out[box] = keep.take(labels)  # take: a 1-D lookup without fancy indexing's general machinery
+    return out
 
 
 def blobs_as_detections(mask: np.ndarray, prob: np.ndarray | None, class_name: str,

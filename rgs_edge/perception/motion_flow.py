@@ -15,6 +15,8 @@ frame) and marks the whole static background as moving.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -62,6 +64,14 @@ def textured(gray: np.ndarray, min_eig: float) -> np.ndarray:
     return e >= min_eig
 
 
+@functools.lru_cache(maxsize=4)
+def _pixel_grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) pixel coordinates (H,W) float32 each, read-only (shared between calls)."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    xx.flags.writeable = yy.flags.writeable = False
+    return xx, yy
+
+
 def forward_backward_error(flow_fwd: np.ndarray, flow_bwd: np.ndarray) -> np.ndarray:
     """(H,W) float32 |f(x) + b(x + f(x))| px for flows f (cur -> ref) and b (ref -> cur), both
     (H,W,2); NaN where x + f(x) leaves the image. A consistent flow comes back to where it
@@ -71,7 +81,7 @@ def forward_backward_error(flow_fwd: np.ndarray, flow_bwd: np.ndarray) -> np.nda
     check_array("flow_fwd", flow_fwd, (None, None, 2), np.float32)
     check_array("flow_bwd", flow_bwd, (flow_fwd.shape[0], flow_fwd.shape[1], 2), np.float32)
     h, w = flow_fwd.shape[:2]
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    xx, yy = _pixel_grid(h, w)
     back = cv2.remap(flow_bwd, xx + flow_fwd[..., 0], yy + flow_fwd[..., 1], cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=(np.nan, np.nan))
     s = flow_fwd + back

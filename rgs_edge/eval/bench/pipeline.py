@@ -168,7 +168,7 @@ def pipeline_run(cfg, kind: str, source_spec: str, out: Path, frames: int,
 
     c0 = time.process_time()
     summary = run_pipeline(run_config(cfg, kind), source_spec, out, max_frames=frames, progress=False,
-                           save_masks=True)
+                           save_masks=True, overwrite=True)  # the benchmark's own scratch
     proc_cpu = time.process_time() - c0
     rep = json.loads((out / "report.json").read_text())
     lat = rep["latency_ms"]

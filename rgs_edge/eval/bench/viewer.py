@@ -95,7 +95,8 @@ def bench_viewer(cfg_overrides: list[str] | None = None, out: Path = Path("runs/
             extra = ["observe.viewer=rerun", f"observe.rrd_path={rrd}"] if viewer else []
             cfg = load_config(profile, base + extra)
             c0, t0 = time.process_time(), time.perf_counter()
-            s = run_pipeline(cfg, source, run_dir, max_frames=frames, progress=False, handle_signals=False)
+            s = run_pipeline(cfg, source, run_dir, max_frames=frames, progress=False, handle_signals=False,
+                             overwrite=True)  # the bench's own scratch
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             runs.append(ViewerRun(viewer, s.frames_processed, wall, cpu, _tracker_cpu_ms(run_dir / "timings.jsonl"),
                                   rrd.stat().st_size if rrd.is_file() else 0))
