@@ -89,6 +89,9 @@ mapper:
     # Gaussians to seed the parts of the scene the map has not seen.
     max_gaussians: 30000
     evict_fraction: 0.1
+    # The stored keyframes (re-trained at random beside the window) at most 64 MiB, ~75 at
+    # 320x240: a long run's memory stays bounded (the count cap alone allows 400).
+    max_keyframes_mb: 64
   # The tracker's keyframes come a few centimetres apart; the mapper (and restoration) take one
   # only when the camera has moved 10 cm or turned 8 degrees since the last one they took, or
   # 1.5 s passed: each costs the whole per-keyframe budget, and nearby views add little. With

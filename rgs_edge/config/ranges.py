@@ -74,7 +74,7 @@ RANGES: dict[str, dict[str, str]] = {
     "LearningRates": {"means": ">=0", "log_scales": ">=0", "quats": ">=0", "logit_opacities": ">=0", "sh_dc": ">=0",
                       "sh_rest": ">=0"},
     "BudgetConfig": {"share_s_per_s": ">=0", "time_s": ">0", "iterations": ">=1", "min_iterations": ">=0", "max_gaussians": ">=1",
-                     "max_memory_mb": ">0", "max_keyframes": ">=1",
+                     "max_memory_mb": ">0", "max_keyframes": ">=1", "max_keyframes_mb": ">=0",
                      "evict_fraction": "[0,1]", "final_time_s": ">=0"},
     "DensifyConfig": {
         "every": ">=1", "start_after": ">=0", "grad_threshold": ">=0", "percent_dense": ">=0", "min_opacity": _UNIT,

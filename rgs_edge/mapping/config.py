@@ -62,6 +62,10 @@ class BudgetConfig:
     evict_fraction: float = 0.0
     # Keyframes kept for re-training (oldest non-window ones are dropped at random past it).
     max_keyframes: int = 400
+    # ... and at most this many MiB of them (rgb, depth and weight at the mapping resolution:
+    # ~0.85 MiB a keyframe at 320x240), dropped the same way; 0 = the count cap only. The count
+    # alone bounds the store at a size that depends on the resolution.
+    max_keyframes_mb: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -326,10 +326,15 @@ class GaussianMapper:
 
     def _add_view(self, view: TrainView) -> None:
         self.views.append(view)
-        over = len(self.views) - self.cfg.budget.max_keyframes
+        b = self.cfg.budget
+        over = len(self.views) - b.max_keyframes
+        if b.max_keyframes_mb > 0:  # the store's bytes too: as many more as it takes
+            excess = sum(v.nbytes for v in self.views) - b.max_keyframes_mb * 2**20
+            over = max(over, int(np.ceil(excess / view.nbytes)) if excess > 0 else 0)
+        older = len(self.views) - self.cfg.window_size
+        over = min(over, older)  # the window is always kept
         if over > 0:
             # Drop random keyframes outside the window (the map keeps what they taught it).
-            older = len(self.views) - self.cfg.window_size
             for i in sorted(self.rng.choice(older, size=over, replace=False), reverse=True):
                 del self.views[int(i)]
         d = view.depth_m[view.depth_m > 0]

@@ -169,6 +169,26 @@ def test_keyframe_store_is_bounded(frames):
     assert [v.frame_id for v in m.views][-2:] == [6, 7]  # the window is always kept
 
 
+def test_keyframe_store_is_bounded_in_bytes_too(frames):
+    one = GaussianMapper(_cfg(budget=BudgetConfig(time_s=60.0, iterations=1, min_iterations=1)))
+    one.insert_keyframe(frames[0])
+    per_mb = one.views[0].nbytes / 2**20
+    m = GaussianMapper(_cfg(window_size=2, budget=BudgetConfig(time_s=60.0, iterations=2, min_iterations=1,
+                                                                max_keyframes_mb=3.5 * per_mb)))
+    for kf in frames:
+        m.insert_keyframe(kf)
+        m.refine(0.0)
+        assert sum(v.nbytes for v in m.views) <= 3.5 * per_mb * 2**20
+    assert len(m.views) == 3 and [v.frame_id for v in m.views][-2:] == [6, 7]
+    # a cap below the window keeps the window: the newest keyframes are never dropped
+    tight = GaussianMapper(_cfg(window_size=2, budget=BudgetConfig(time_s=60.0, iterations=2, min_iterations=1,
+                                                                    max_keyframes_mb=0.5 * per_mb)))
+    for kf in frames:
+        tight.insert_keyframe(kf)
+        tight.refine(0.0)
+    assert [v.frame_id for v in tight.views] == [6, 7]
+
+
 def test_accepts_keyframes_once_the_budget_cannot_fit_an_iteration(frames):
     # Regression: a keyframe whose time budget is too small for its minimum iterations must
     # not refuse keyframes forever while refine() does nothing.
