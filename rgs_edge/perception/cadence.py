@@ -88,6 +88,7 @@ class MaskScheduler:
         # Motion check: (frame_id, depth_m, rgb) of the newest frames (references, no copies).
         self._depths: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=_DEPTHS_KEPT)
         self._motion_cache: tuple[int, np.ndarray] | None = None
+        self._motion_deferred = False  # the last due motion check waited for a detection frame
         self._pending: tuple[Frame, Future] | None = None
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="rgs-detector") \
             if (cfg.schedule.detect_async and detector is not None) else None
@@ -148,7 +149,7 @@ class MaskScheduler:
         motion = None
         if self.cfg.combine != "class":
             with span("perception.motion"):
-                motion = self._sane_motion(frame, self._motion(frame, poses, K), cls)
+                motion = self._sane_motion(frame, self._motion(frame, poses, K, detected is not None), cls)
         residual = None
         if self.cfg.residual.enabled:
             with span("perception.residual"):
@@ -306,8 +307,14 @@ class MaskScheduler:
             out = moved if out is None else out | moved
         return out
 
-    def _motion(self, frame: Frame, poses: dict[int, np.ndarray], K: np.ndarray) -> np.ndarray | None:
-        """Moving regions at the newest frame whose pose is known, carried to `frame`."""
+    def _motion(self, frame: Frame, poses: dict[int, np.ndarray], K: np.ndarray,
+                detected_now: bool = False) -> np.ndarray | None:
+        """Moving regions at the newest frame whose pose is known, carried to `frame`.
+
+        A check that falls due on a frame the detector ran on waits one frame (once): the two
+        together make that frame the pipeline's slowest, and the one after it, with neither,
+        the fastest. Offline, where the tracker's poses arrive a fixed lag behind, the two
+        alternate by themselves; live they often meet."""
         depths = {f: d for f, d, _ in self._depths}
         rgbs = {f: c for f, _, c in self._depths}
         depths[frame.frame_id] = frame.depth_m
@@ -316,9 +323,17 @@ class MaskScheduler:
         if not tracked:
             return None
         L = tracked[-1]
-        if self._motion_cache is not None and self._motion_cache[0] in depths and \
-                self._motion_cache[0] in poses and L - self._motion_cache[0] < self.cfg.motion.every:
+        every = self.cfg.motion.every
+        cached = self._motion_cache is not None and self._motion_cache[0] in depths and \
+            self._motion_cache[0] in poses
+        age = L - self._motion_cache[0] if cached else None
+        due = not cached or age >= every
+        defer = due and detected_now and not self._motion_deferred and (not cached or age <= every)
+        self._motion_deferred = defer
+        if cached and (not due or defer):
             L = self._motion_cache[0]  # recent enough: propagate it instead of recomputing
+        elif defer:
+            return None  # the first check waits too: nothing to carry yet
         refs = [f for f in tracked if f <= L - self.cfg.motion.ref_gap]
         if not refs:
             return None

@@ -313,3 +313,32 @@ def test_memory_max_overlap_drops_the_carried_copy_of_a_person_found_again():
     assert (strict[4].dynamic & truth[4]).sum() > 0.7 * truth[4].sum()
     assert np.array_equal(strict[4].dynamic, loose[4].dynamic)
     assert (union[4].dynamic & truth[4]).sum() > 0.8 * truth[4].sum()
+
+
+def test_a_motion_check_due_on_a_detection_frame_waits_one_frame(monkeypatch):
+    import rgs_edge.perception.cadence as cadence
+
+    frames, truth, poses = _sequence(13)
+    checked_at: list[int] = []
+    real = cadence.motion_mask
+    current = {"frame": -1}
+
+    def counting(*a, **kw):
+        checked_at.append(current["frame"])
+        return real(*a, **kw)
+
+    monkeypatch.setattr(cadence, "motion_mask", counting)
+    det = OracleDetector(truth)
+    # Live timing: poses arrive right after each frame (no lag), so the newest tracked frame is
+    # the previous one and a check every 2 frames falls due on the detector's frames (0, 2, ...).
+    sched = MaskScheduler(PerceptionConfig(schedule=ScheduleConfig(every_n=2, pose_lag_frames=0),
+                                           combine="class_or_motion",
+                                           motion=MotionConfig(min_region_px=30, downscale=1, every=2, ref_gap=1)),
+                          det)
+    for f in frames:
+        current["frame"] = f.frame_id
+        sched.mask_for(f)
+        sched.feedback.note_tracked(f.frame_id, Pose(poses[f.frame_id]), False)
+    assert det.calls == [0, 2, 4, 6, 8, 10, 12]
+    assert checked_at and not set(checked_at) & set(det.calls)  # never on a detection frame
+    assert checked_at == list(range(3, 13, 2))  # and still every 2nd frame
