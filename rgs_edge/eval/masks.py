@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from rgs_edge.errors import ShapeError
@@ -32,6 +33,11 @@ class MaskScore:
     # static pixels masked, as a fraction of the image, averaged over every frame with ground
     # truth (dynamic pixels or not): on a static sequence the only figure
     static_masked_fraction: float
+    # ... split by distance to the nearest truly dynamic pixel: within STATIC_BANDS_PX[0] (what
+    # a mask's dilation covers), up to STATIC_BANDS_PX[1] (a mask lagging or grown), farther
+    # (or in a frame with nothing dynamic: a false detection or motion region); each a
+    # fraction of the image averaged like static_masked_fraction, the three summing to it.
+    static_masked_bands: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -46,7 +52,7 @@ def score_masks(pred: Sequence[np.ndarray | None], gt: Sequence[np.ndarray | Non
         raise ShapeError(f"score_masks: {len(pred)} predicted masks, {len(gt)} ground-truth masks"
                          + ("" if propagated is None else f", {len(propagated)} propagated flags")
                          + ": one of each per frame")
-    rec, iou, rec_p, iou_p, static = [], [], [], [], []
+    rec, iou, rec_p, iou_p, static, bands = [], [], [], [], [], []
     tp_all = gt_all = pred_all = union_all = 0
     for i, (p, g) in enumerate(zip(pred, gt)):
         if g is None:
@@ -55,7 +61,9 @@ def score_masks(pred: Sequence[np.ndarray | None], gt: Sequence[np.ndarray | Non
             p = np.zeros_like(g)
         if p.shape != g.shape:
             raise ShapeError(f"score_masks: frame {i}: predicted mask {p.shape}, ground truth {g.shape}")
-        static.append(np.count_nonzero(p & ~g) / g.size)
+        wrong = p & ~g
+        static.append(np.count_nonzero(wrong) / g.size)
+        bands.append(_static_bands(wrong, g))
         if not g.any():
             continue
         tp = int(np.count_nonzero(p & g))
@@ -77,7 +85,27 @@ def score_masks(pred: Sequence[np.ndarray | None], gt: Sequence[np.ndarray | Non
                      iou_pooled=tp_all / union_all if union_all else math.nan,
                      precision_pooled=tp_all / pred_all if pred_all else 0.0,
                      iou_propagated=mean(iou_p), recall_propagated=mean(rec_p),
-                     static_masked_fraction=mean(static))
+                     static_masked_fraction=mean(static),
+                     static_masked_bands=tuple(float(v) for v in np.mean(bands, axis=0)) if bands
+                     else (math.nan, math.nan, math.nan))
+
+
+STATIC_BANDS_PX = (10.0, 30.0)
+
+
+def _static_bands(wrong: np.ndarray, gt: np.ndarray) -> tuple[float, float, float]:
+    """Fractions of the image of `wrong` (H,W) bool within STATIC_BANDS_PX[0], between the two,
+    and beyond STATIC_BANDS_PX[1] of the nearest pixel of gt (H,W) bool."""
+    n = wrong.size
+    if not wrong.any():
+        return 0.0, 0.0, 0.0
+    if not gt.any():
+        return 0.0, 0.0, np.count_nonzero(wrong) / n
+    d = cv2.distanceTransform((~gt).view(np.uint8), cv2.DIST_L2, 5)[wrong]
+    near, mid = STATIC_BANDS_PX
+    a = np.count_nonzero(d <= near)
+    b = np.count_nonzero(d <= mid) - a
+    return a / n, b / n, (d.size - a - b) / n
 
 
 def score_mask_dir(used_dir: Path, gt_dir: Path) -> MaskScore | None:

@@ -71,3 +71,17 @@ def test_score_masks_checks_lengths_and_shapes():
         score_masks([g], [g, g])
     with pytest.raises(ShapeError, match="frame 0"):
         score_masks([np.ones((4, 5), bool)], [g])
+
+
+def test_static_masked_pixels_are_split_by_distance_to_the_true_mask():
+    g = np.zeros((100, 100), bool)
+    g[40:60, 40:60] = True
+    p = g.copy()
+    p[40:60, 60:65] = True  # 100 px within 5 px of the true mask
+    p[40:60, 75:80] = True  # 100 px 16-20 px away
+    p[0:5, 0:20] = True  # 100 px far away
+    s = score_masks([p, p], [g, np.zeros_like(g)])
+    frame1 = (0.01, 0.01, 0.01)
+    frame2 = (0.0, 0.0, 0.07)  # nothing dynamic in the frame: all of p is wrong, and "far"
+    assert s.static_masked_bands == pytest.approx(tuple((a + b) / 2 for a, b in zip(frame1, frame2)))
+    assert sum(s.static_masked_bands) == pytest.approx(s.static_masked_fraction)

@@ -26,7 +26,7 @@ from pathlib import Path
 from rgs_edge.config.loader import apply_overrides
 from rgs_edge.eval.bench.common import RunScore, dash, run_and_score
 from rgs_edge.eval.bench.tracker_frames import FarFrame, far_frames
-from rgs_edge.eval.masks import RECALL_HEADER, fmt_recall
+from rgs_edge.eval.masks import RECALL_HEADER, STATIC_BANDS_PX, fmt_recall
 from rgs_edge.eval.sequences import Generated, bench_sequence
 from rgs_edge.io.atomic import atomic_write_json
 
@@ -134,6 +134,16 @@ def format_tracker(res: TrackerBench) -> str:
                      f"{static:>8s} {dash(s.pose_guard_rejections):>5s} {dash(s.perception_cpu_ms, '.1f'):>11s} "
                      f"{s.n_matched:7d} {dash(s.frames_lost):>5s} {dash(s.keyframes):>4s} "
                      f"{dash(s.tracker_p50_ms, '.1f'):>10s}")
+    banded = [r for r in res.rows if r.score.masks is not None and r.masks != "no masks"
+              and r.score.masks.static_masked_bands[0] == r.score.masks.static_masked_bands[0]]
+    if banded:
+        near, mid = STATIC_BANDS_PX
+        lines += ["", f"Static pixels masked, by distance to the nearest truly dynamic pixel (% of the image): "
+                      f"<= {near:g} px (a mask's dilation) / {near:g}-{mid:g} px (lagging or grown) / "
+                      f"> {mid:g} px or nothing dynamic (false detections, motion regions)"]
+        for r in banded:
+            a, b, c = (100 * v for v in r.score.masks.static_masked_bands)
+            lines.append(f"  {r.sequence:10s} {r.masks:28s} {a:5.2f} / {b:5.2f} / {c:5.2f}")
     far = [(r, f) for r in res.rows for f in r.far if r.masks != "no masks"]
     lines += ["", f"Frames above {FAR_CM:g} cm with masks (why; frame | mask | ground-truth mask): {len(far) or 'none'}"]
     for r, f in far:
