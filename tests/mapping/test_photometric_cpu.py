@@ -65,7 +65,7 @@ def test_the_mapper_loss_dispatches_to_the_fused_kernel_on_cpu_float32():
     r = render.clone().requires_grad_(True)
     loss = photometric_loss(r, target, None, 0.2)
     assert loss.grad_fn is not None and "PhotometricLoss" in type(loss.grad_fn).__name__
-    assert float(loss) == pytest.approx(float(_oracle(render, target, None, 0.2)), rel=LOSS_TOL)
+    assert float(loss.detach()) == pytest.approx(float(_oracle(render, target, None, 0.2)), rel=LOSS_TOL)
 
 
 def test_a_wrong_gradient_is_caught():
