@@ -245,3 +245,8 @@ def test_bench_seed_from_the_synth_seed_key(tmp_path, monkeypatch, capsys, argv,
 def test_bench_with_a_source_it_cannot_score_is_exit_2(tmp_path, capsys):
     rc = main(["bench", "ablation", "--source", "oakd", "--out", str(tmp_path)])
     assert rc == 2 and "tum:DIR or bonn:DIR" in capsys.readouterr().err
+
+
+def test_bench_against_is_bench_trackers_option_only(tmp_path, capsys):
+    rc = main(["bench", "pipeline", "--against", "HEAD", "--out", str(tmp_path)])
+    assert rc == 2 and "--against is an option of bench tracker only" in capsys.readouterr().err

@@ -11,12 +11,12 @@ changed since then cannot make the comparison unfair.
 
 from __future__ import annotations
 
+import io
 import os
 import shutil
 import subprocess
 import sys
 import tarfile
-import io
 from pathlib import Path
 
 from rgs_edge.errors import BenchError
