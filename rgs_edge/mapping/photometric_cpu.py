@@ -19,30 +19,28 @@ import numpy as np
 import torch
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.mapping.ssim_cpu import _blur, _grad_image, _moments_in, ssim_and_moment_grads
+from rgs_edge.mapping.ssim_cpu import _blur, _grad_image, render_moments_in, ssim_and_moment_grads, target_moments
 
 _JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
 
 
 @numba.njit(**_JIT)
-def _ssim_sum_and_grad(m, wgt, gs_scale, h, w, c, need_grad):
-    """Blurred moments m (H, W*5C), weights wgt (H,W) -> (sum over pixels of wgt * SSIM (mean over
-    channels), gm (H, W*3C) = d/d(mu_x, E[x^2], E[xy]) of gs_scale * that sum); gm is (1,1)
-    when need_grad is False."""
-    k5 = 5 * c
+def _ssim_sum_and_grad(mr, mt, wgt, gs_scale, h, w, c, need_grad):
+    """Blurred render moments mr (H, W*3C), target moments mt (H, W*2C) (ssim_cpu), weights wgt
+    (H,W) -> (sum over pixels of wgt * SSIM (mean over channels), gm (H, W*3C) =
+    d/d(mu_x, E[x^2], E[xy]) of gs_scale * that sum); gm is (1,1) when need_grad is False."""
     k3 = 3 * c
     gm = np.empty((h, w * k3) if need_grad else (1, 1), np.float32)
     inv_c = np.float32(1.0 / c)
     total = 0.0
     for i in range(h):
         for j in range(w):
-            o = j * k5
             p = j * k3
             wij = wgt[i, j]
             gs = gs_scale * wij * inv_c
             acc = np.float32(0.0)
             for ch in range(c):
-                s, g_mu, g_xx, g_xy = ssim_and_moment_grads(m, i, o, c, ch)
+                s, g_mu, g_xx, g_xy = ssim_and_moment_grads(mr, mt, i, j, c, ch)
                 acc += s
                 if need_grad:
                     gm[i, p + ch] = gs * g_mu
@@ -67,16 +65,22 @@ def _l1_sum(x, y, wgt):
 
 
 def photometric_loss_np(x: np.ndarray, y: np.ndarray, wgt: np.ndarray, ssim_lambda: float, window: np.ndarray,
-                        need_grad: bool = True) -> tuple[float, np.ndarray | None]:
+                        need_grad: bool = True, y_moments: np.ndarray | None = None
+                        ) -> tuple[float, np.ndarray | None]:
     """x render, y target (H,W,C) f32, wgt (H,W) f32 >= 0, window (size,) f32 -> (loss, dL/dx (H,W,C)
     or None): loss = (1 - l) sum(w |x - y|) / (C sum(w)) + l (1 - sum(w SSIM) / sum(w)), the
-    denominators clamped at 1 as losses.masked_mean does."""
+    denominators clamped at 1 as losses.masked_mean does. y_moments: ssim_cpu.target_moments(y,
+    window) when the caller keeps them (None: computed here)."""
     h, w, c = x.shape
+    if y_moments is None:
+        y_moments = target_moments(y, window)
+    elif y_moments.shape != (h, w * 2 * c):
+        raise ShapeError(f"photometric_loss_np: y_moments must be ({h}, {w * 2 * c}), got {y_moments.shape}")
     sw = float(wgt.sum(dtype=np.float64))
     den_l1 = max(sw * c, 1.0)
     den_ssim = max(sw, 1.0)
-    m = _blur(_moments_in(x, y), window, 5 * c)
-    ssim_sum, gm = _ssim_sum_and_grad(m, wgt, np.float32(-ssim_lambda / den_ssim), h, w, c, need_grad)
+    mr = _blur(render_moments_in(x, y), window, 3 * c)
+    ssim_sum, gm = _ssim_sum_and_grad(mr, y_moments, wgt, np.float32(-ssim_lambda / den_ssim), h, w, c, need_grad)
     loss = (1.0 - ssim_lambda) * _l1_sum(x, y, wgt) / den_l1 + ssim_lambda * (1.0 - ssim_sum / den_ssim)
     if not need_grad:
         return float(loss), None

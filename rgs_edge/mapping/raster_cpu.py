@@ -121,6 +121,7 @@ class _Composite(torch.autograd.Function):
         with span("mapper.raster.bin"):
             ext = k.alpha_extents(params)
             tile_start, glist = k.bin_tiles(params, ext, radii_np, z_np, width, height, ts)
+            pk = k.pack_entries(params, feats_np, ext, glist)
         threads = _n_threads(settings.threads)
         shares = _split_tiles(tile_start, threads)
         out = np.zeros((height, width, feats_np.shape[1]), np.float32)
@@ -129,41 +130,38 @@ class _Composite(torch.autograd.Function):
         t_min = float(settings.min_transmittance)
 
         def fwd(share):
-            k.forward_tiles(params, feats_np, ext, tile_start, glist, share, width, height, ts, t_min, out,
-                            T_final, n_last)
+            k.forward_tiles(pk, tile_start, share, width, height, ts, t_min, out, T_final, n_last)
 
         with span("mapper.raster.forward"):
             _run(fwd, shares, threads)
         bg = np.asarray(settings.background, np.float32)
         rgb, depth, acc = k.split_over_background(out, bg)
-        ctx.state = (params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads,
-                     bg)
+        ctx.state = (params, pk, tile_start, glist, T_final, n_last, width, height, ts, shares, threads, bg)
         ctx.dtype = dt = means2d.dtype
         return torch.from_numpy(rgb).to(dt), torch.from_numpy(depth).to(dt), torch.from_numpy(acc).to(dt)
 
     @staticmethod
     def backward(ctx, d_rgb, d_depth, d_alpha):
         k = _kernels()
-        params, feats_np, ext, tile_start, glist, T_final, n_last, width, height, ts, shares, threads, bg = \
-            ctx.state
+        params, pk, tile_start, glist, T_final, n_last, width, height, ts, shares, threads, bg = ctx.state
         none = np.zeros((1, 1, 3), np.float32)
         dout_np = k.join_over_background(none if d_rgb is None else _f32(d_rgb),
                                          none[..., 0] if d_depth is None else _f32(d_depth),
                                          none[..., 0] if d_alpha is None else _f32(d_alpha), bg,
                                          d_rgb is not None, d_depth is not None, d_alpha is not None)
-        n_cols = k.N_GRAD + feats_np.shape[1]
+        n_cols = k.N_GRAD + k.N_FEATS
         if len(shares) <= 1:  # one thread: into the Gaussians' rows directly, in tile order
             grad = np.zeros((params.shape[0], n_cols), np.float32)
             with span("mapper.raster.backward"):
                 for share in shares:
-                    k.backward_tiles(params, feats_np, ext, tile_start, glist, share, T_final, n_last, dout_np,
-                                     width, height, ts, grad, True)
+                    k.backward_tiles(params, pk, tile_start, glist, share, T_final, n_last, dout_np, width, height,
+                                     ts, grad, True)
         else:  # threads write disjoint per-pair rows, summed per Gaussian in list order
             rows = np.zeros((glist.shape[0], n_cols), np.float32)
 
             def bwd(share):
-                k.backward_tiles(params, feats_np, ext, tile_start, glist, share, T_final, n_last, dout_np, width,
-                                 height, ts, rows, False)
+                k.backward_tiles(params, pk, tile_start, glist, share, T_final, n_last, dout_np, width, height, ts,
+                                 rows, False)
 
             with span("mapper.raster.backward"):
                 _run(bwd, shares, threads)

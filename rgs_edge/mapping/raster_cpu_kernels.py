@@ -5,7 +5,9 @@ Data layout (float32, C-contiguous): params (N,6) = u, v (px), conic A, B, C, op
 of the box outside which opacity * G < ALPHA_MIN, and the exponent below which it is. Tiles are
 ts x ts px (ts <= MAX_TILE), row-major over the image. A tile's list holds the Gaussians whose
 3-sigma square (the torch reference's rule) and alpha box both touch it, sorted front to back:
-the same contributions as the reference's lists, without the entries that add nothing.
+the same contributions as the reference's lists, without the entries that add nothing. Both
+passes read the lists' entries packed in list order (pack_entries: one 64-byte row per entry,
+with the per-Gaussian constants of the exponent computed once).
 
 Both passes vectorise across pixels (SIMD lanes), which is what makes them fast: a tile's pixels
 live in one float32 state array, field after field (PMAX lanes each), and inside a field in
@@ -218,13 +220,54 @@ def bin_tiles(params, ext, radii, z, width, height, ts):
     return tile_start, glist
 
 
+# A packed entry (pack_entries): what a tile's pass reads of its Gaussian, one 64-byte row
+_P_U, _P_V, _P_HA, _P_NB, _P_HC, _P_OP = 0, 1, 2, 3, 4, 5  # u, v, exponent coefficients (base 2), opacity
+_P_F0 = 6  # .. _P_F0 + N_FEATS - 1: the composited features
+_P_X0, _P_X1, _P_Y0, _P_Y1 = 11, 12, 13, 14  # the alpha box in image pixels, [x0, x1] x [y0, y1]
+P_COLS = 16
+
+
+@numba.njit(**_JIT)
+def pack_entries(params, feats, ext, glist):
+    """params (N,6), feats (N,N_FEATS), ext (N,3), glist (M,) -> (M, P_COLS) f32: entry k's
+    Gaussian's u, v, -log2(e) A / 2, -log2(e) B, -log2(e) C / 2, opacity, feats and alpha box,
+    in list order. A tile's pass then reads its entries as one contiguous run, where gathering
+    three rows of per-Gaussian arrays at random cost a cache miss or more per entry (the
+    arrays outgrow L2 at ~20k Gaussians); both passes share it."""
+    n = params.shape[0]
+    per = np.empty((n, P_COLS), np.float32)
+    half = np.float32(-0.5)
+    for g in range(n):
+        u = params[g, 0]
+        v = params[g, 1]
+        per[g, _P_U] = u
+        per[g, _P_V] = v
+        per[g, _P_HA] = half * _LOG2E * params[g, 2]
+        per[g, _P_NB] = -_LOG2E * params[g, 3]
+        per[g, _P_HC] = half * _LOG2E * params[g, 4]
+        per[g, _P_OP] = params[g, 5]
+        for c in range(N_FEATS):
+            per[g, _P_F0 + c] = feats[g, c]
+        per[g, _P_X0] = np.float32(math.ceil(u - ext[g, 0]))
+        per[g, _P_X1] = np.float32(math.floor(u + ext[g, 0]))
+        per[g, _P_Y0] = np.float32(math.ceil(v - ext[g, 1]))
+        per[g, _P_Y1] = np.float32(math.floor(v + ext[g, 1]))
+        per[g, P_COLS - 1] = _ZERO
+    out = np.empty((glist.shape[0], P_COLS), np.float32)
+    for k in range(glist.shape[0]):
+        g = glist[k]
+        for c in range(P_COLS):
+            out[k, c] = per[g, c]
+    return out
+
+
 @numba.njit(inline="always")
-def _box(u, v, ex, ey, ox, oy, w_t, h_t):
-    """A Gaussian's alpha box in tile-local pixels, [bx0, bx1) x [by0, by1), clipped to the tile."""
-    bx0 = max(int(math.ceil(u - ex)) - ox, 0)
-    bx1 = min(int(math.floor(u + ex)) - ox + 1, w_t)
-    by0 = max(int(math.ceil(v - ey)) - oy, 0)
-    by1 = min(int(math.floor(v + ey)) - oy + 1, h_t)
+def entry_box(pk, k, ox, oy, w_t, h_t):
+    """Packed entry k's alpha box in tile-local pixels, [bx0, bx1) x [by0, by1), clipped to the tile."""
+    bx0 = max(int(pk[k, _P_X0]) - ox, 0)
+    bx1 = min(int(pk[k, _P_X1]) - ox + 1, w_t)
+    by0 = max(int(pk[k, _P_Y0]) - oy, 0)
+    by1 = min(int(pk[k, _P_Y1]) - oy + 1, h_t)
     return bx0, bx1, by0, by1
 
 
@@ -283,7 +326,7 @@ def _forward_run(st, start, stop, u, v, hA, nB, hC, op, t_min, pos, f0, f1, f2, 
 
 
 @numba.njit(**_JIT)
-def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts, t_min, out, T_final, n_last, st):
+def _forward_tile(pk, tile_start, tile, width, height, ts, t_min, out, T_final, n_last, st):
     tiles_x = (width + ts - 1) // ts
     ox = (tile % tiles_x) * ts
     oy = (tile // tiles_x) * ts
@@ -306,7 +349,6 @@ def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts
                 st[_F_STOP + _lane(lx, ly, ts)] = _ZERO
     s0 = tile_start[tile]
     n = tile_start[tile + 1] - s0
-    half = np.float32(-0.5)
     for k in range(s0, s0 + n):
         pos = k - s0
         if pos % 8 == 7:  # every pixel stopped: the rest of the list changes nothing
@@ -315,21 +357,14 @@ def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts
                 n_live += 1 if st[_F_STOP + i] == _NEVER else 0
             if n_live == 0:
                 break
-        g = glist[k]
-        u = params[g, 0]
-        v = params[g, 1]
-        bx0, bx1, by0, by1 = _box(u, v, ext[g, 0], ext[g, 1], ox, oy, w_t, h_t)
+        bx0, bx1, by0, by1 = entry_box(pk, k, ox, oy, w_t, h_t)
         if bx1 <= bx0 or by1 <= by0:
             continue
-        # the exponent in base 2: -log2(e) (A dx^2 + 2B dx dy + C dy^2) / 2
-        hA = half * _LOG2E * params[g, 2]
-        nB = -_LOG2E * params[g, 3]
-        hC = half * _LOG2E * params[g, 4]
-        op = params[g, 5]
         posf = np.float32(pos)
         for xb in range(bx0 // LANES, (bx1 - 1) // LANES + 1):
-            _forward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, hA, nB, hC, op, t_min, posf,
-                         feats[g, 0], feats[g, 1], feats[g, 2], feats[g, 3], feats[g, 4])
+            _forward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, pk[k, _P_U], pk[k, _P_V], pk[k, _P_HA],
+                         pk[k, _P_NB], pk[k, _P_HC], pk[k, _P_OP], t_min, posf, pk[k, _P_F0], pk[k, _P_F0 + 1],
+                         pk[k, _P_F0 + 2], pk[k, _P_F0 + 3], pk[k, _P_F0 + 4])
     nf = np.float32(n)
     for ly in range(h_t):
         for lx in range(w_t):
@@ -344,16 +379,15 @@ def _forward_tile(params, feats, ext, tile_start, glist, tile, width, height, ts
 
 
 @numba.njit(**_JIT)
-def forward_tiles(params, feats, ext, tile_start, glist, tiles, width, height, ts, t_min, out, T_final, n_last):
-    """Composite the tiles listed in `tiles` into out (H,W,5) (alpha_k T_k feats_k summed),
+def forward_tiles(pk, tile_start, tiles, width, height, ts, t_min, out, T_final, n_last):
+    """pk (M, P_COLS) the tile lists' entries (pack_entries). Composite the tiles listed in `tiles` into out (H,W,5) (alpha_k T_k feats_k summed),
     T_final (H,W) and n_last (H,W) int32 = how many entries of its tile's list each pixel
     considered (the list position of the entry that stopped it, else the list length). Tiles
     write disjoint pixels: threads may split `tiles`."""
     st = np.empty(_N_FWD_FIELDS * PMAX, np.float32)
     t_min32 = np.float32(t_min)
     for i in range(tiles.shape[0]):
-        _forward_tile(params, feats, ext, tile_start, glist, tiles[i], width, height, ts, t_min32, out, T_final,
-                      n_last, st)
+        _forward_tile(pk, tile_start, tiles[i], width, height, ts, t_min32, out, T_final, n_last, st)
 
 
 @numba.njit(inline="always", **_JIT_SUM)
@@ -411,7 +445,7 @@ def _backward_run(st, start, stop, u, v, hA, nB, hC, op, pos, f0, f1, f2, f3, f4
 
 
 @numba.njit(**_JIT_SUM)
-def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last, dout, width, height, ts, rows, st,
+def _backward_tile(params, pk, tile_start, glist, tile, T_final, n_last, dout, width, height, ts, rows, st,
                    direct):
     tiles_x = (width + ts - 1) // ts
     ox = (tile % tiles_x) * ts
@@ -446,21 +480,19 @@ def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last,
     s0 = tile_start[tile]
     half = np.float32(-0.5)
     for k in range(s0 + k_max - 1, s0 - 1, -1):
-        g = glist[k]
-        u = params[g, 0]
-        v = params[g, 1]
-        bx0, bx1, by0, by1 = _box(u, v, ext[g, 0], ext[g, 1], ox, oy, w_t, h_t)
+        bx0, bx1, by0, by1 = entry_box(pk, k, ox, oy, w_t, h_t)
         if bx1 <= bx0 or by1 <= by0:
             continue
-        A = params[g, 2]
-        B = params[g, 3]
-        C = params[g, 4]
-        op = params[g, 5]
+        g = glist[k]
+        u = pk[k, _P_U]
+        v = pk[k, _P_V]
+        op = pk[k, _P_OP]
         posf = np.float32(k - s0)
         s1 = sx = sy = sxx = sxy = syy = d0 = d1 = d2 = d3 = d4 = _ZERO
         for xb in range(bx0 // LANES, (bx1 - 1) // LANES + 1):
-            r = _backward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, half * _LOG2E * A, -_LOG2E * B, half * _LOG2E * C, op,
-                              posf, feats[g, 0], feats[g, 1], feats[g, 2], feats[g, 3], feats[g, 4])
+            r = _backward_run(st, xb * col + by0 * LANES, xb * col + by1 * LANES, u, v, pk[k, _P_HA], pk[k, _P_NB],
+                              pk[k, _P_HC], op, posf, pk[k, _P_F0], pk[k, _P_F0 + 1], pk[k, _P_F0 + 2],
+                              pk[k, _P_F0 + 3], pk[k, _P_F0 + 4])
             s1 += r[0]
             sx += r[1]
             sy += r[2]
@@ -472,6 +504,9 @@ def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last,
             d2 += r[8]
             d3 += r[9]
             d4 += r[10]
+        A = params[g, 2]  # the conic itself for its gradient (one row, only for entries that have pixels)
+        B = params[g, 3]
+        C = params[g, 4]
         # exponent = -(A dx^2 + 2B dx dy + C dy^2) / 2 with dx = x - u, dy = y - v
         if direct:  # one thread: straight into the Gaussian's gradient
             rows[g, 0] += A * sx + B * sy
@@ -500,16 +535,16 @@ def _backward_tile(params, feats, ext, tile_start, glist, tile, T_final, n_last,
 
 
 @numba.njit(**_JIT_SUM)
-def backward_tiles(params, feats, ext, tile_start, glist, tiles, T_final, n_last, dout, width, height, ts, rows,
+def backward_tiles(params, pk, tile_start, glist, tiles, T_final, n_last, dout, width, height, ts, rows,
                    direct=False):
-    """dout (H,W,5) = dL/dout -> rows (M, N_GRAD + 5) of the pairs of the listed tiles: du, dv,
+    """pk: pack_entries of the forward pass; dout (H,W,5) = dL/dout -> rows (M, N_GRAD + 5) of the pairs of the listed tiles: du, dv,
     dA, dB, dC, dopacity, dfeats; row m belongs to Gaussian glist[m] (rows of different tiles
     are disjoint: threads may split `tiles`). Rows of entries no pixel composited are left as
     they are (the caller zeroes them). direct: rows is (N, N_GRAD + 5), one row per Gaussian,
     added to in list order (one thread over all tiles: no per-pair rows and no reduce)."""
     st = np.empty(_N_BWD_FIELDS * PMAX, np.float32)
     for i in range(tiles.shape[0]):
-        _backward_tile(params, feats, ext, tile_start, glist, tiles[i], T_final, n_last, dout, width, height, ts,
+        _backward_tile(params, pk, tile_start, glist, tiles[i], T_final, n_last, dout, width, height, ts,
                        rows, st, direct)
 
 

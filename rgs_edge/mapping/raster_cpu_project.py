@@ -22,7 +22,10 @@ import torch
 from rgs_edge.errors import ShapeError
 from rgs_edge.mapping.camera import Camera, RasterSettings
 
-_JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
+# arcp: repeated divisions by one divisor (z, the quaternion norm, det) become one reciprocal and
+# multiplications; contract: FMA. Float64 throughout, rounded to float32 at the end, so neither
+# changes a result beyond float32 rounding. Never nnan/ninf: culling relies on ordered compares.
+_JIT = dict(nogil=True, cache=True, fastmath={"arcp", "contract"}, error_model="numpy")
 
 
 @numba.njit(inline="always")
@@ -34,8 +37,8 @@ def _rotmat(qw, qx, qy, qz):
 
 
 @numba.njit(**_JIT)
-def project_forward(means, log_scales, quats, R, t, cam, out2d, out_z, out_conic, out_radii):
-    """means (N,3), log_scales (N,3), quats (N,4) wxyz f32; R (3,3), t (3,) f64 = T_cw;
+def project_forward(means, scales, quats, R, t, cam, out2d, out_z, out_conic, out_radii):
+    """means (N,3), quats (N,4) wxyz f32, scales (N,3) f64 = exp(log_scales); R (3,3), t (3,) f64 = T_cw;
     cam (9,) f64 = fx, fy, cx, cy, width, height, near_m, eps2d, unused -> fills out2d (N,2),
     out_z (N,), out_conic (N,3) f32 and out_radii (N,) int64 (0 = culled)."""
     fx, fy, cx, cy, width, height, near, eps2d = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7]
@@ -61,7 +64,7 @@ def project_forward(means, log_scales, quats, R, t, cam, out2d, out_z, out_conic
             np.float64(quats[i, 3])
         qn = max(math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz), 1e-12)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(qw / qn, qx / qn, qy / qn, qz / qn)
-        s0, s1, s2 = math.exp(log_scales[i, 0]), math.exp(log_scales[i, 1]), math.exp(log_scales[i, 2])
+        s0, s1, s2 = scales[i, 0], scales[i, 1], scales[i, 2]
         # Mc = R_cw M (camera-frame square root of the covariance)
         m00 = (R[0, 0] * r00 + R[0, 1] * r10 + R[0, 2] * r20) * s0
         m01 = (R[0, 0] * r01 + R[0, 1] * r11 + R[0, 2] * r21) * s1
@@ -102,9 +105,9 @@ def project_forward(means, log_scales, quats, R, t, cam, out2d, out_z, out_conic
 
 
 @numba.njit(**_JIT)
-def project_backward(means, log_scales, quats, R, t, cam, g2d, gz, gconic, d_means, d_log_scales, d_quats):
+def project_backward(means, scales, quats, R, t, cam, g2d, gz, gconic, d_means, d_log_scales, d_quats):
     """Gradients of the loss w.r.t. means, log_scales, quats (N,3/3/4 f32, filled) from those
-    of means2d g2d (N,2), z gz (N,) and conics gconic (N,3)."""
+    of means2d g2d (N,2), z gz (N,) and conics gconic (N,3); scales (N,3) f64 = exp(log_scales)."""
     fx, fy, cx, cy, width, height, near, eps2d = cam[0], cam[1], cam[2], cam[3], cam[4], cam[5], cam[6], cam[7]
     tan_x = 0.5 * width / fx
     tan_y = 0.5 * height / fy
@@ -131,7 +134,7 @@ def project_backward(means, log_scales, quats, R, t, cam, g2d, gz, gconic, d_mea
         qn = max(qn_raw, 1e-12)
         qw, qx, qy, qz = qw0 / qn, qx0 / qn, qy0 / qn, qz0 / qn
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(qw, qx, qy, qz)
-        s0, s1, s2 = math.exp(log_scales[i, 0]), math.exp(log_scales[i, 1]), math.exp(log_scales[i, 2])
+        s0, s1, s2 = scales[i, 0], scales[i, 1], scales[i, 2]
         # A = R_cw Rq (camera-frame rotation of the Gaussian), Mc = A diag(s)
         a00 = R[0, 0] * r00 + R[0, 1] * r10 + R[0, 2] * r20
         a01 = R[0, 0] * r01 + R[0, 1] * r11 + R[0, 2] * r21
@@ -260,7 +263,9 @@ class _Project(torch.autograd.Function):
         n = means.shape[0]
         T = T_cw.detach().to(torch.float64).numpy()
         R, t = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
-        m, s, q = _f32(means), _f32(log_scales), _f32(quats)
+        m, q = _f32(means), _f32(quats)
+        # exp in numpy's SIMD loop: a libm call per scale in the kernels cost about half the projection
+        s = np.exp(_f32(log_scales).astype(np.float64))
         out2d = np.empty((n, 2), np.float32)
         out_z = np.empty(n, np.float32)
         out_conic = np.empty((n, 3), np.float32)

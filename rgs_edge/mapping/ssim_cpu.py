@@ -1,8 +1,11 @@
 """SSIM map of losses.ssim_map on the CPU: numba forward and hand-written backward.
 
 The same sums as the torch version (a separable Gaussian window, vertical pass then horizontal
-pass, zero padding, over the five local moments of every channel), with the moments of all
-channels interleaved per pixel so one separable filter call blurs all of them. Backward: SSIM depends on the image only through the blurred moments
+pass, zero padding, over the five local moments of every channel), with the moments interleaved
+per pixel so one separable filter call blurs all channels of a group: the render's (x, x^2, xy)
+and the target's (y, y^2), which depend on the target alone, so a loss that scores many renders
+against one target can keep them (photometric_cpu). Backward: SSIM depends on the image only
+through the blurred moments
 mu_x = G x, E[x^2] = G x^2, E[xy] = G xy, so dL/dx = G dL/dmu_x + 2 x G dL/dE[x^2] + y G dL/dE[xy]
 (the zero-padded symmetric window is its own adjoint): three blurred maps per channel instead
 of autograd's graph through two grouped convolutions and the elementwise formula.
@@ -34,38 +37,56 @@ def _blur(src: np.ndarray, g: np.ndarray, k: int) -> np.ndarray:
 
 
 @numba.njit(**_JIT)
-def _moments_in(x, y):
-    """x, y (H,W,C) f32 -> (H, W*5C): per pixel x, y, x^2, y^2, xy of every channel."""
+def render_moments_in(x, y):
+    """x render, y target (H,W,C) f32 -> (H, W*3C): per pixel x, x^2, xy of every channel."""
     h, w, c = x.shape
-    k = 5 * c
+    k = 3 * c
     st = np.empty((h, w * k), np.float32)
     for i in range(h):
         for j in range(w):
             o = j * k
             for ch in range(c):
                 a = x[i, j, ch]
-                b = y[i, j, ch]
                 st[i, o + ch] = a
-                st[i, o + c + ch] = b
-                st[i, o + 2 * c + ch] = a * a
-                st[i, o + 3 * c + ch] = b * b
-                st[i, o + 4 * c + ch] = a * b
+                st[i, o + c + ch] = a * a
+                st[i, o + 2 * c + ch] = a * y[i, j, ch]
     return st
 
 
-@numba.njit(inline="always", **_JIT)
-def _stats(m, i, o, c, ch):
-    """Means, variances and covariance of channel ch at the pixel whose moments start at m[i, o]."""
-    mx = m[i, o + ch]
-    my = m[i, o + c + ch]
-    return mx, my, m[i, o + 2 * c + ch] - mx * mx, m[i, o + 3 * c + ch] - my * my, m[i, o + 4 * c + ch] - mx * my
+@numba.njit(**_JIT)
+def target_moments_in(y):
+    """y target (H,W,C) f32 -> (H, W*2C): per pixel y, y^2 of every channel."""
+    h, w, c = y.shape
+    k = 2 * c
+    st = np.empty((h, w * k), np.float32)
+    for i in range(h):
+        for j in range(w):
+            o = j * k
+            for ch in range(c):
+                b = y[i, j, ch]
+                st[i, o + ch] = b
+                st[i, o + c + ch] = b * b
+    return st
+
+
+def target_moments(y: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """y target (H,W,C) f32, g window (size,) f32 -> blurred (H, W*2C): mu_y, E[y^2] per channel.
+    Depends on the target alone: a caller that scores many renders against one target may keep it."""
+    return _blur(target_moments_in(y), g, 2 * y.shape[2])
 
 
 @numba.njit(inline="always", **_JIT)
-def ssim_and_moment_grads(m, i, o, c, ch):
-    """SSIM of channel ch at the pixel whose moments start at m[i, o], and its derivatives with
-    respect to mu_x, E[x^2] and E[xy] (sxx and sxy depend on mu_x too)."""
-    mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
+def ssim_and_moment_grads(mr, mt, i, j, c, ch):
+    """SSIM of channel ch at pixel (i, j) from the blurred render moments mr (H, W*3C) and target
+    moments mt (H, W*2C), and its derivatives with respect to mu_x, E[x^2] and E[xy] (sxx and sxy
+    depend on mu_x too)."""
+    o3 = j * 3 * c
+    o2 = j * 2 * c
+    mx = mr[i, o3 + ch]
+    my = mt[i, o2 + ch]
+    sxx = mr[i, o3 + c + ch] - mx * mx
+    syy = mt[i, o2 + c + ch] - my * my
+    sxy = mr[i, o3 + 2 * c + ch] - mx * my
     a1 = 2 * mx * my + C1
     a2 = 2 * sxy + C2
     b1 = mx * mx + my * my + C1
@@ -76,44 +97,40 @@ def ssim_and_moment_grads(m, i, o, c, ch):
 
 
 @numba.njit(**_JIT)
-def _ssim_from_moments(m, h, w, c):
-    """Blurred moments m (H, W*5C) -> SSIM (H,W), mean over channels."""
-    k = 5 * c
+def _ssim_from_moments(mr, mt, h, w, c):
+    """Blurred render and target moments -> SSIM (H,W), mean over channels."""
     out = np.empty((h, w), np.float32)
     for i in range(h):
         for j in range(w):
-            o = j * k
             acc = np.float32(0.0)
             for ch in range(c):
-                mx, my, sxx, syy, sxy = _stats(m, i, o, c, ch)
-                acc += ((2 * mx * my + C1) * (2 * sxy + C2)) / ((mx * mx + my * my + C1) * (sxx + syy + C2))
+                acc += ssim_and_moment_grads(mr, mt, i, j, c, ch)[0]
             out[i, j] = acc / c
     return out
 
 
-def ssim_forward(x: np.ndarray, y: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x, y (H,W,C) f32, g window (size,) f32 -> (ssim (H,W) mean over channels,
-    moments (H, W*5C): per pixel mu_x, mu_y, E[x^2], E[y^2], E[xy] of every channel)."""
+def ssim_forward(x: np.ndarray, y: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y (H,W,C) f32, g window (size,) f32 -> (ssim (H,W) mean over channels, blurred render
+    moments (H, W*3C): mu_x, E[x^2], E[xy] per channel, blurred target moments (H, W*2C))."""
     h, w, c = x.shape
-    m = _blur(_moments_in(x, y), g, 5 * c)
-    return _ssim_from_moments(m, h, w, c), m
+    mt = target_moments(y, g)
+    mr = _blur(render_moments_in(x, y), g, 3 * c)
+    return _ssim_from_moments(mr, mt, h, w, c), mr, mt
 
 
 @numba.njit(**_JIT)
-def _grad_moments(m, d_out, h, w, c):
-    """dL/d(mu_x, E[x^2], E[xy]) per pixel and channel (H, W*3C) from the blurred moments m and
+def _grad_moments(mr, mt, d_out, h, w, c):
+    """dL/d(mu_x, E[x^2], E[xy]) per pixel and channel (H, W*3C) from the blurred moments and
     d_out (H,W) = dL/dssim."""
-    k5 = 5 * c
     k3 = 3 * c
     gm = np.empty((h, w * k3), np.float32)
     inv_c = np.float32(1.0 / c)
     for i in range(h):
         for j in range(w):
-            o = j * k5
             p = j * k3
             gs = d_out[i, j] * inv_c
             for ch in range(c):
-                _s, g_mu, g_xx, g_xy = ssim_and_moment_grads(m, i, o, c, ch)
+                _s, g_mu, g_xx, g_xy = ssim_and_moment_grads(mr, mt, i, j, c, ch)
                 gm[i, p + ch] = gs * g_mu
                 gm[i, p + c + ch] = gs * g_xx
                 gm[i, p + 2 * c + ch] = gs * g_xy
@@ -139,11 +156,12 @@ def _grad_image(x, y, b, wgt, l1_scale):
     return dx
 
 
-def ssim_backward(x: np.ndarray, y: np.ndarray, m: np.ndarray, g: np.ndarray, d_out: np.ndarray) -> np.ndarray:
-    """d_out (H,W) = dL/dssim -> dL/dx (H,W,C) f32 (x, y, moments m as in ssim_forward)."""
+def ssim_backward(x: np.ndarray, y: np.ndarray, mr: np.ndarray, mt: np.ndarray, g: np.ndarray,
+                  d_out: np.ndarray) -> np.ndarray:
+    """d_out (H,W) = dL/dssim -> dL/dx (H,W,C) f32 (x, y, moments mr, mt as in ssim_forward)."""
     h, w, c = x.shape
-    return _grad_image(x, y, _blur(_grad_moments(m, d_out, h, w, c), g, 3 * c), np.zeros((h, w), np.float32),
-                       np.float32(0.0))
+    return _grad_image(x, y, _blur(_grad_moments(mr, mt, d_out, h, w, c), g, 3 * c),
+                       np.zeros((h, w), np.float32), np.float32(0.0))
 
 
 class _SSIM(torch.autograd.Function):
@@ -151,14 +169,14 @@ class _SSIM(torch.autograd.Function):
     def forward(ctx, a, b, g):
         x = np.ascontiguousarray(a.detach().numpy(), dtype=np.float32)
         y = np.ascontiguousarray(b.detach().numpy(), dtype=np.float32)
-        s, m = ssim_forward(x, y, g)
-        ctx.state = (x, y, m, g)
+        s, mr, mt = ssim_forward(x, y, g)
+        ctx.state = (x, y, mr, mt, g)
         return torch.from_numpy(s)
 
     @staticmethod
     def backward(ctx, d_out):
-        x, y, m, g = ctx.state
-        dx = ssim_backward(x, y, m, g, np.ascontiguousarray(d_out.numpy(), dtype=np.float32))
+        x, y, mr, mt, g = ctx.state
+        dx = ssim_backward(x, y, mr, mt, g, np.ascontiguousarray(d_out.numpy(), dtype=np.float32))
         return torch.from_numpy(dx), None, None
 
 

@@ -88,6 +88,8 @@ def test_tile_lists_are_depth_ordered_and_drop_only_tiles_the_alpha_box_misses()
     z = rng.uniform(0.5, 5.0, n).astype(np.float32)
     ext = k.alpha_extents(params)
     tile_start, glist = k.bin_tiles(params, ext, radii, z, w, h, ts)
+    # every Gaussian's own packed row (a list of all of them) gives its alpha box
+    pk_all = k.pack_entries(params, np.zeros((n, k.N_FEATS), np.float32), ext, np.arange(n, dtype=np.int32))
     tiles_x = -(-w // ts)
     for t in range(tile_start.size - 1):
         ids = glist[tile_start[t]:tile_start[t + 1]]
@@ -97,5 +99,5 @@ def test_tile_lists_are_depth_ordered_and_drop_only_tiles_the_alpha_box_misses()
             u, v, r = params[i, 0], params[i, 1], radii[i]
             in_square = (np.floor((u - r) / ts) <= t % tiles_x <= np.floor((u + r) / ts)
                          and np.floor((v - r) / ts) <= t // tiles_x <= np.floor((v + r) / ts))
-            bx0, bx1, by0, by1 = k._box(u, v, ext[i, 0], ext[i, 1], ox, oy, min(ts, w - ox), min(ts, h - oy))
+            bx0, bx1, by0, by1 = k.entry_box(pk_all, i, ox, oy, min(ts, w - ox), min(ts, h - oy))
             assert (i in ids) == (in_square and bx1 > bx0 and by1 > by0)

@@ -6,7 +6,8 @@ grid than the profile's, `seed_stride`, so the map holds as many Gaussians as th
 near its cap, ~20-30k: a bench of a small map would time fixed costs, not the rasterizer). At
 each resolution both backends then run the same optimisation steps (render + loss + backward + optimiser step, no density
 control) from copies of that map, with the same view order and the same thread count
-(torch.set_num_threads for torch, mapper.threads for cpu). Step time is measured as process
+(torch.set_num_threads for torch, mapper.threads for cpu), their steps taken in turn (a torch
+step, a cpu step, ...) so that a drift of the shared machine's speed reaches both alike. Step time is measured as process
 CPU time (every thread of the process: fair to both, and robust to other load on a shared
 machine) and wall time; PSNR is that of each backend's map over the stored keyframes after
 its steps (rendered with the same renderer).
@@ -86,14 +87,18 @@ def _mapper(cfg_mapper, backend: str, scale: float):
                                               holdout_every=0, densify=densify))
 
 
-def _time_steps(m, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    cpu, wall = [], []
+def _time_steps_interleaved(ms: dict, n_steps: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """n_steps steps of every mapper of `ms`, taken in turn (one of each, then the next round), so
+    that a shared machine's changing speed slows every backend alike -> per backend (cpu ms, wall
+    ms) per step."""
+    times = {k: ([], []) for k in ms}
     for _ in range(n_steps):
-        c0, w0 = time.process_time_ns(), time.perf_counter_ns()
-        m.step()
-        cpu.append((time.process_time_ns() - c0) / 1e6)
-        wall.append((time.perf_counter_ns() - w0) / 1e6)
-    return np.array(cpu), np.array(wall)
+        for k, m in ms.items():
+            c0, w0 = time.process_time_ns(), time.perf_counter_ns()
+            m.step()
+            times[k][0].append((time.process_time_ns() - c0) / 1e6)
+            times[k][1].append((time.perf_counter_ns() - w0) / 1e6)
+    return {k: (np.array(c), np.array(w)) for k, (c, w) in times.items()}
 
 
 def _psnr(m) -> float:
@@ -135,6 +140,7 @@ def bench_mapper_steps(cfg, sequence: str, *, scales: tuple[float, ...] = (0.25,
             views = _mapper(cfg.mapper, "cpu", scale)  # the keyframes' views at this resolution
             for kf in kfs:
                 views.insert_keyframe(kf)
+            ms = {}
             for backend in BACKENDS:
                 m = _mapper(cfg.mapper, backend, scale)
                 m.views, m.intr, m.scene_extent = views.views, views.intr, builder.scene_extent
@@ -142,7 +148,10 @@ def bench_mapper_steps(cfg, sequence: str, *, scales: tuple[float, ...] = (0.25,
                 m.stats = GradStats.zeros(len(m.opt), m.device)
                 m.rng = np.random.default_rng(0)
                 m.step()  # warm-up, not timed
-                cpu, wall = _time_steps(m, n_steps)
+                ms[backend] = m
+            times = _time_steps_interleaved(ms, n_steps)
+            for backend, m in ms.items():
+                cpu, wall = times[backend]
                 rows.append(StepRow(f"{m.intr.width}x{m.intr.height}", backend,
                                     threads if backend == "cpu" else torch.get_num_threads(), len(m.opt),
                                     float(np.percentile(cpu, 50)), float(np.percentile(cpu, 95)),

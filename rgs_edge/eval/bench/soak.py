@@ -84,17 +84,28 @@ class PingPongSource:
         pass
 
 
-def rss_growth(timings: Path, warmup_frames: int) -> dict:
+def rss_growth(timings: Path, warmup_frames: int, n_frames: int | None = None) -> dict:
     """RSS at the end of warm-up (first sample after the warmup_frames-th output) and the
-    largest growth beyond it, in MB, from a run's timings.jsonl."""
+    largest growth beyond it, in MB, from a run's timings.jsonl; with n_frames (the run's length)
+    also the RSS after each quarter of it and the largest growth over its second half. The
+    second half is the figure for a run with mapping: its keyframe store and Gaussians fill up
+    over a longer warm-up than the tracker's (their caps bound them), so RSS then still grows
+    past the first tenth by design."""
     from rgs_edge.profiling.recorder import read_records
 
+    marks = {} if n_frames is None else {q: max(1, n_frames * q // 4) for q in (1, 2, 3, 4)}
     done, t_warm, rss_warm, rss_max, rss_last, rss_first = 0, None, None, None, None, None
+    t_mark: dict[int, int] = {}
+    at_mark: dict[int, float] = {}
+    max_after_half = None
     for rec in read_records(timings):
         if rec["k"] == "frame":
             done += 1
             if done == warmup_frames:
                 t_warm = rec["p"]
+            for q, n in marks.items():
+                if done == n:
+                    t_mark[q] = rec["p"]
         elif rec["k"] == "sys" and rec.get("rss") is not None:
             mb = rec["rss"] / 2**20
             rss_first = mb if rss_first is None else rss_first
@@ -102,9 +113,19 @@ def rss_growth(timings: Path, warmup_frames: int) -> dict:
             if t_warm is not None and rec["t"] >= t_warm:
                 rss_warm = mb if rss_warm is None else rss_warm
                 rss_max = mb if rss_max is None else max(rss_max, mb)
-    return {"rss_start_mb": rss_first, "rss_after_warmup_mb": rss_warm, "rss_max_after_warmup_mb": rss_max,
-            "rss_end_mb": rss_last,
-            "growth_after_warmup_mb": None if rss_warm is None else round(rss_max - rss_warm, 1)}
+            for q, t in t_mark.items():
+                if q not in at_mark and rec["t"] >= t:
+                    at_mark[q] = mb
+            if 2 in at_mark:
+                max_after_half = mb if max_after_half is None else max(max_after_half, mb)
+    out = {"rss_start_mb": rss_first, "rss_after_warmup_mb": rss_warm, "rss_max_after_warmup_mb": rss_max,
+           "rss_end_mb": rss_last,
+           "growth_after_warmup_mb": None if rss_warm is None else round(rss_max - rss_warm, 1)}
+    if n_frames is not None:
+        out["rss_quarters_mb"] = [None if q not in at_mark else round(at_mark[q], 1) for q in (1, 2, 3, 4)]
+        out["growth_second_half_mb"] = (None if max_after_half is None
+                                        else round(max_after_half - at_mark[2], 1))
+    return out
 
 
 def format_throughput(rep: dict) -> str:
@@ -160,7 +181,7 @@ def bench_soak(cfg, out: Path, n_frames: int = SOAK_FRAMES, source: str | None =
     # progress on stderr (a terminal line, else a log line every runtime.progress_log_period_s): the
     # long soak runs for many minutes
     summary = run_parts(cfg, parts, run_dir, progress=True, overwrite=True)  # the bench's own scratch
-    rss = rss_growth(run_dir / "timings.jsonl", max(1, int(n_frames * WARMUP_FRACTION)))
+    rss = rss_growth(run_dir / "timings.jsonl", max(1, int(n_frames * WARMUP_FRACTION)), summary.frames_processed)
     # what the tracker's guards did over the run (loop closures made / refused, BA refused)
     tc = json.loads((run_dir / "run.json").read_text()).get("counts", {}).get("tracker_counts", {})
     res = SoakBench(summary.frames_processed, round(summary.wall_s, 1), source_spec, rss, read_report(run_dir),
@@ -183,6 +204,9 @@ def format_soak(res: SoakBench) -> str:
         f"RSS max after warm-up      {f(r['rss_max_after_warmup_mb'])} MB",
         f"RSS at the end             {f(r['rss_end_mb'])} MB",
         f"growth after warm-up       {f(r['growth_after_warmup_mb'])} MB  (target < 50 MB)",
+        f"RSS after 25/50/75/100 %   {' / '.join(f(v) for v in r.get('rss_quarters_mb') or [])} MB",
+        f"growth over the 2nd half   {f(r.get('growth_second_half_mb'))} MB"
+        + ("  (mapping on: its stores fill over the first half, their caps bound them)" if res.mapping else ""),
         f"keyframes                  {t.get('keyframes')} kept, {t.get('keyframes_culled')} culled as redundant; "
         f"{t.get('map_points')} map points",
         f"loop closures              {t.get('loop_closures')} made, {t.get('loop_closures_rejected')} rejected",

@@ -35,3 +35,19 @@ def test_rss_growth_after_warmup(tmp_path):
     r = rss_growth(p, warmup_frames=2)
     assert r["rss_start_mb"] == 100 and r["rss_after_warmup_mb"] == 110 and r["rss_end_mb"] == 120
     assert r["growth_after_warmup_mb"] == pytest.approx(15.0)
+
+
+def test_rss_quarters_and_second_half_growth(tmp_path):
+    mb = 2**20
+    recs = []
+    for i in range(1, 9):  # 8 frames, an RSS sample after each: 100, 110, ..., then a dip
+        recs.append({"k": "frame", "p": 10 * i})
+        rss = 100 + 10 * i if i != 7 else 150
+        recs.append({"k": "sys", "t": 10 * i + 1, "rss": rss * mb})
+    p = tmp_path / "timings.jsonl"
+    p.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    r = rss_growth(p, warmup_frames=1, n_frames=8)
+    assert r["rss_quarters_mb"] == [120, 140, 160, 180]
+    # the second half starts at the 4th frame's sample (140); its largest sample is the last one
+    assert r["growth_second_half_mb"] == pytest.approx(40.0)
+    assert "rss_quarters_mb" not in rss_growth(p, warmup_frames=1)
