@@ -19,35 +19,9 @@ import numpy as np
 import torch
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.mapping.ssim_cpu import _blur, _grad_image, render_moments_in, ssim_and_moment_grads, target_moments
+from rgs_edge.mapping.ssim_cpu import _blur, grad_image, render_moments, ssim_rows, target_moments
 
 _JIT = dict(nogil=True, cache=True, fastmath=False, error_model="numpy")
-
-
-@numba.njit(**_JIT)
-def _ssim_sum_and_grad(mr, mt, wgt, gs_scale, h, w, c, need_grad):
-    """Blurred render moments mr (H, W*3C), target moments mt (H, W*2C) (ssim_cpu), weights wgt
-    (H,W) -> (sum over pixels of wgt * SSIM (mean over channels), gm (H, W*3C) =
-    d/d(mu_x, E[x^2], E[xy]) of gs_scale * that sum); gm is (1,1) when need_grad is False."""
-    k3 = 3 * c
-    gm = np.empty((h, w * k3) if need_grad else (1, 1), np.float32)
-    inv_c = np.float32(1.0 / c)
-    total = 0.0
-    for i in range(h):
-        for j in range(w):
-            p = j * k3
-            wij = wgt[i, j]
-            gs = gs_scale * wij * inv_c
-            acc = np.float32(0.0)
-            for ch in range(c):
-                s, g_mu, g_xx, g_xy = ssim_and_moment_grads(mr, mt, i, j, c, ch)
-                acc += s
-                if need_grad:
-                    gm[i, p + ch] = gs * g_mu
-                    gm[i, p + c + ch] = gs * g_xx
-                    gm[i, p + 2 * c + ch] = gs * g_xy
-            total += wij * acc * inv_c
-    return total, gm
 
 
 @numba.njit(**_JIT)
@@ -65,27 +39,25 @@ def _l1_sum(x, y, wgt):
 
 
 def photometric_loss_np(x: np.ndarray, y: np.ndarray, wgt: np.ndarray, ssim_lambda: float, window: np.ndarray,
-                        need_grad: bool = True, y_moments: np.ndarray | None = None
-                        ) -> tuple[float, np.ndarray | None]:
+                        need_grad: bool = True) -> tuple[float, np.ndarray | None]:
     """x render, y target (H,W,C) f32, wgt (H,W) f32 >= 0, window (size,) f32 -> (loss, dL/dx (H,W,C)
     or None): loss = (1 - l) sum(w |x - y|) / (C sum(w)) + l (1 - sum(w SSIM) / sum(w)), the
-    denominators clamped at 1 as losses.masked_mean does. y_moments: ssim_cpu.target_moments(y,
-    window) when the caller keeps them (None: computed here)."""
+    denominators clamped at 1 as losses.masked_mean does."""
     h, w, c = x.shape
-    if y_moments is None:
-        y_moments = target_moments(y, window)
-    elif y_moments.shape != (h, w * 2 * c):
-        raise ShapeError(f"photometric_loss_np: y_moments must be ({h}, {w * 2 * c}), got {y_moments.shape}")
     sw = float(wgt.sum(dtype=np.float64))
     den_l1 = max(sw * c, 1.0)
     den_ssim = max(sw, 1.0)
-    mr = _blur(render_moments_in(x, y), window, 3 * c)
-    ssim_sum, gm = _ssim_sum_and_grad(mr, y_moments, wgt, np.float32(-ssim_lambda / den_ssim), h, w, c, need_grad)
+    w_q = np.repeat(wgt, c, axis=1)  # (H, W*C): the pixel's weight for each of its channels
+    # SSIM term l (1 - sum_px w mean_ch SSIM / den): d/dSSIM of a pixel's channel is -l w / (C den)
+    s, gm = ssim_rows(render_moments(x, y, window), target_moments(y, window), h, w * c, c,
+                      w_q * np.float32(-ssim_lambda / (den_ssim * c)), need_grad)
+    ssim_sum = float(np.dot(w_q.ravel(), s.ravel())) / c  # float32 BLAS dot: ~1e-6 relative, a loss value
     loss = (1.0 - ssim_lambda) * _l1_sum(x, y, wgt) / den_l1 + ssim_lambda * (1.0 - ssim_sum / den_ssim)
     if not need_grad:
         return float(loss), None
-    dx = _grad_image(x, y, _blur(gm, window, 3 * c), wgt, np.float32((1.0 - ssim_lambda) / den_l1))
-    return float(loss), dx
+    dx = grad_image(x.reshape(h, w * c), y.reshape(h, w * c), _blur(gm, window, c), c, w_q,
+                    np.float32((1.0 - ssim_lambda) / den_l1))
+    return float(loss), dx.reshape(h, w, c)
 
 
 class _PhotometricLoss(torch.autograd.Function):

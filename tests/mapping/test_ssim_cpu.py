@@ -67,3 +67,11 @@ def test_dispatch_keeps_torch_where_the_target_needs_gradients():
 def test_shape_mismatch_is_a_shape_error():
     with pytest.raises(ShapeError, match="ssim_map_cpu"):
         ssim_map_cpu(torch.zeros(8, 8, 3), torch.zeros(8, 9, 3), _window_np(11, 1.5))
+
+
+def test_a_window_wider_than_the_band_padding_is_refused():
+    from rgs_edge.mapping.ssim_cpu import PAD
+
+    render, target = _images(5, 24, 32)
+    with pytest.raises(ShapeError, match="pad pixels"):
+        ssim_map_cpu(render, target, _window_np(2 * PAD + 3, 1.5))
