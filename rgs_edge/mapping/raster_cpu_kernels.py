@@ -175,15 +175,15 @@ def bin_tiles(params, ext, radii, z, width, height, ts):
         u = params[i, 0]
         v = params[i, 1]
         rf = np.float32(r)
-        tx0 = min(max(int(math.floor((u - rf) / ts)), 0), tiles_x)
-        tx1 = min(max(int(math.floor((u + rf) / ts)) + 1, 0), tiles_x)
-        ty0 = min(max(int(math.floor((v - rf) / ts)), 0), tiles_y)
-        ty1 = min(max(int(math.floor((v + rf) / ts)) + 1, 0), tiles_y)
-        # the pixels of the alpha box (as _box clips it), then their tiles
-        px0 = max(int(math.ceil(u - ext[i, 0])), 0)
-        px1 = min(int(math.floor(u + ext[i, 0])), width - 1)
-        py0 = max(int(math.ceil(v - ext[i, 1])), 0)
-        py1 = min(int(math.floor(v + ext[i, 1])), height - 1)
+        tx0 = min(max(int(np.floor((u - rf) / ts)), 0), tiles_x)
+        tx1 = min(max(int(np.floor((u + rf) / ts)) + 1, 0), tiles_x)
+        ty0 = min(max(int(np.floor((v - rf) / ts)), 0), tiles_y)
+        ty1 = min(max(int(np.floor((v + rf) / ts)) + 1, 0), tiles_y)
+        # the pixels of the alpha box (as entry_box clips it), then their tiles
+        px0 = max(int(np.ceil(u - ext[i, 0])), 0)
+        px1 = min(int(np.floor(u + ext[i, 0])), width - 1)
+        py0 = max(int(np.ceil(v - ext[i, 1])), 0)
+        py1 = min(int(np.floor(v + ext[i, 1])), height - 1)
         if px1 < px0 or py1 < py0:
             continue
         tx0 = max(tx0, px0 // ts)
@@ -248,10 +248,10 @@ def pack_entries(params, feats, ext, glist):
         per[g, _P_OP] = params[g, 5]
         for c in range(N_FEATS):
             per[g, _P_F0 + c] = feats[g, c]
-        per[g, _P_X0] = np.float32(math.ceil(u - ext[g, 0]))
-        per[g, _P_X1] = np.float32(math.floor(u + ext[g, 0]))
-        per[g, _P_Y0] = np.float32(math.ceil(v - ext[g, 1]))
-        per[g, _P_Y1] = np.float32(math.floor(v + ext[g, 1]))
+        per[g, _P_X0] = np.float32(np.ceil(u - ext[g, 0]))
+        per[g, _P_X1] = np.float32(np.floor(u + ext[g, 0]))
+        per[g, _P_Y0] = np.float32(np.ceil(v - ext[g, 1]))
+        per[g, _P_Y1] = np.float32(np.floor(v + ext[g, 1]))
         per[g, P_COLS - 1] = _ZERO
     out = np.empty((glist.shape[0], P_COLS), np.float32)
     for k in range(glist.shape[0]):
