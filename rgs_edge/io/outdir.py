@@ -26,11 +26,12 @@ log = logging.getLogger(__name__)
 
 LOCK_NAME = ".rgs-edge.lock"
 RESERVE_NAME = ".rgs-edge.reserve"
-# What a run (and render/eval on it) writes into OUT: cleared by overwrite, nothing else is.
+# What a run (and render/eval on it, and the mapper bench's figures of it) writes into OUT:
+# cleared by overwrite, nothing else is.
 RUN_FILES = ("run.json", "trajectory.txt", "trajectory_online.txt", "keyframes.txt", "timings.jsonl",
              "report.json", "report.md", "trace.json", "latency_hist.png", "fps_latency.png", "timeline.png",
              "map.ply", "map.keyframes.txt", "eval.json", "eval_render.json", "contact_sheet.png",
-             "trajectory.png", RESERVE_NAME)
+             "trajectory.png", "bench_mapper.json", RESERVE_NAME)
 RUN_DIRS = ("masks", "renders", "renders_heldout")
 # What another part of rgs-edge puts into OUT before the run starts (the service's session
 # record and checkpoints): neither "another run" nor foreign, and never removed here.

@@ -39,6 +39,15 @@ def test_another_run_is_refused_without_overwrite_and_cleared_with_it(tmp_path):
     assert left == [LOCK_NAME]  # masks/ and eval.json of the old run do not stay mixed in
 
 
+def test_the_mapper_bench_figures_of_a_run_are_cleared_with_it(tmp_path):
+    # `rgs-edge bench mapper` writes bench_mapper.json into its run folders and reruns there
+    out = tmp_path / "out"
+    _old_run(out)
+    (out / "bench_mapper.json").write_text("{}")
+    with OutDir(out, overwrite=True):
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]
+
+
 def test_foreign_files_are_never_removed(tmp_path):
     out = tmp_path / "out"
     _old_run(out)
