@@ -46,6 +46,10 @@ class ThreadsConfig:
     blas: int = 0
     # Nice increments of the stage threads (StageNiceConfig).
     nice: StageNiceConfig = field(default_factory=StageNiceConfig)
+    # sys.setswitchinterval in ms (0 = Python's 5 ms): how long a stage thread running Python
+    # code may keep the GIL while another stage waits for it. The tracker's Python parts wait
+    # up to this long behind perception's at every hand-over.
+    gil_switch_interval_ms: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +116,9 @@ class RuntimeConfig:
                 raise ConfigError(f"{path}.{key}: must be > 0, got {getattr(self, key)}")
         if self.max_frame_age_ms < 0:
             raise ConfigError(f"{path}.max_frame_age_ms: must be >= 0, got {self.max_frame_age_ms}")
+        if self.threads.gil_switch_interval_ms < 0:
+            raise ConfigError(f"{path}.threads.gil_switch_interval_ms: must be >= 0 (0 = Python's default), "
+                              f"got {self.threads.gil_switch_interval_ms}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import threading
 
 import cv2
@@ -16,7 +17,8 @@ log = logging.getLogger(__name__)
 
 
 def apply_thread_limits(cfg: ThreadsConfig) -> dict[str, int]:
-    """-> the pools set and their sizes (empty when every key is 0)."""
+    """-> the pools set and their sizes, and the GIL switch interval in us when set (empty when
+    every key is 0)."""
     done: dict[str, int] = {}
     if cfg.opencv > 0:
         cv2.setNumThreads(cfg.opencv)
@@ -26,6 +28,9 @@ def apply_thread_limits(cfg: ThreadsConfig) -> dict[str, int]:
 
         threadpool_limits(limits=cfg.blas, user_api="blas")  # every BLAS library loaded so far
         done["blas"] = cfg.blas
+    if cfg.gil_switch_interval_ms > 0:
+        sys.setswitchinterval(cfg.gil_switch_interval_ms / 1000.0)
+        done["gil_switch_us"] = int(round(cfg.gil_switch_interval_ms * 1000))
     if done:
         log.info("library thread pools: %s", ", ".join(f"{k} {v}" for k, v in done.items()))
     return done

@@ -37,3 +37,16 @@ def test_the_cpu_profile_runs_every_pool_on_its_stage_thread():
 def test_negative_counts_are_refused_naming_the_key():
     with pytest.raises(ConfigError, match="runtime.threads.blas"):
         load_config("cpu", ["runtime.threads.blas=-1"])
+
+
+def test_the_gil_switch_interval_is_set_and_reported():
+    import sys
+
+    before = sys.getswitchinterval()
+    try:
+        assert apply_thread_limits(ThreadsConfig(gil_switch_interval_ms=0.5)) == {"gil_switch_us": 500}
+        assert sys.getswitchinterval() == pytest.approx(0.0005)
+    finally:
+        sys.setswitchinterval(before)
+    with pytest.raises(ConfigError, match="runtime.threads.gil_switch_interval_ms"):
+        load_config("cpu", ["runtime.threads.gil_switch_interval_ms=-1"])
