@@ -147,12 +147,12 @@ class GaussianMapper:
 
     # ---- the Mapper protocol -------------------------------------------------------------
     def warmup(self) -> None:
-        """Render and back-propagate once with the configured backend (gsplat compiles its
-        kernels on first use, the cpu backend compiles or loads its numba kernels), so the
-        first keyframe does not pay for it."""
+        """One step's render, losses and backward with the configured backend (gsplat compiles
+        its kernels on first use, the cpu backend and its fused losses compile or load their
+        numba kernels), so the first keyframe does not pay for it."""
         from rgs_edge.mapping.warmup import warm_rasterizer
 
-        s = warm_rasterizer(self.raster, self.device, self.cfg.sh_degree)
+        s = warm_rasterizer(self.raster, self.device, self.cfg.sh_degree, ssim_lambda=self.cfg.ssim_lambda)
         self._warm = True
         log.info("mapper: %s rasterizer warm on %s in %.1f s", self.raster.backend, self.device, s)
 

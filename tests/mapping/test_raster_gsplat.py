@@ -133,3 +133,22 @@ def test_gaussian_mapper_warmup_on_cpu():
     m = GaussianMapper(MapperConfig(enabled=True, backend="torch", device="cpu"))
     m.warmup()
     assert len(m.gaussians()) == 0 and m.total_iterations == 0  # the map itself is untouched
+
+
+def test_cpu_warmup_compiles_the_fused_losses_too():
+    """The first keyframe's budget is CPU time: a loss kernel compiled (or loaded from numba's
+    cache) in its first step would take it. A fresh interpreter: nothing compiled before."""
+    import subprocess
+    import sys
+
+    code = (
+        "from rgs_edge.mapping.camera import RasterSettings\n"
+        "from rgs_edge.mapping.warmup import warm_rasterizer\n"
+        "from rgs_edge.mapping import photometric_cpu as p, ssim_cpu as s\n"
+        "warm_rasterizer(RasterSettings(backend='cpu'), 'cpu')\n"
+        "fns = {'l1': p._l1_sum, 'depth': p._depth_l1_sum_and_grad, 'ssim': s.ssim_rows, 'grad': s.grad_image}\n"
+        "missing = [k for k, f in fns.items() if not f.signatures]\n"
+        "assert not missing, missing\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
