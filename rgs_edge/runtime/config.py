@@ -30,6 +30,27 @@ class StageNiceConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class StageRealtimeConfig:
+    """SCHED_RR priority (1-99) of a stage thread, 0 = the normal scheduler with its nice value.
+    Nice values only weight the cores' shares: with three busy stages on two cores the tracker
+    still waited for a core a few ms per frame (`rgs-edge bench pipeline`: its wall time above
+    its CPU time), and its latency is the pose's. A real-time thread runs as soon as it is
+    ready; the tracker blocks on its ring between frames, so it never holds a core idle-busy.
+    Threads the stage starts (the tracker's local BA worker) go back to the normal scheduler.
+    Needs CAP_SYS_NICE or RLIMIT_RTPRIO >= the priority (the systemd unit sets LimitRTPRIO);
+    without it the stage warns once and keeps the normal scheduler. The frame stages and
+    restoration only: the source decodes ahead and the mapper spends a budget, neither is late."""
+
+    perception: int = 0
+    tracker: int = 0
+    writer: int = 0
+    restoration: int = 0
+
+    def for_stage(self, stage: str) -> int:
+        return int(getattr(self, stage, 0))
+
+
+@dataclass(frozen=True, slots=True)
 class ThreadsConfig:
     """Worker pools of the numeric libraries, process-wide, set when a run starts.
 
@@ -46,6 +67,8 @@ class ThreadsConfig:
     blas: int = 0
     # Nice increments of the stage threads (StageNiceConfig).
     nice: StageNiceConfig = field(default_factory=StageNiceConfig)
+    # Real-time (SCHED_RR) priorities of the stage threads (StageRealtimeConfig).
+    realtime: StageRealtimeConfig = field(default_factory=StageRealtimeConfig)
     # sys.setswitchinterval in ms (0 = Python's 5 ms): how long a stage thread running Python
     # code may keep the GIL while another stage waits for it. The tracker's Python parts wait
     # up to this long behind perception's at every hand-over.
@@ -116,6 +139,11 @@ class RuntimeConfig:
                 raise ConfigError(f"{path}.{key}: must be > 0, got {getattr(self, key)}")
         if self.max_frame_age_ms < 0:
             raise ConfigError(f"{path}.max_frame_age_ms: must be >= 0, got {self.max_frame_age_ms}")
+        for stage in ("perception", "tracker", "writer", "restoration"):
+            prio = self.threads.realtime.for_stage(stage)
+            if not 0 <= prio <= 99:
+                raise ConfigError(f"{path}.threads.realtime.{stage}: a SCHED_RR priority 1-99 or 0 (normal "
+                                  f"scheduling), got {prio}")
         if self.threads.gil_switch_interval_ms < 0:
             raise ConfigError(f"{path}.threads.gil_switch_interval_ms: must be >= 0 (0 = Python's default), "
                               f"got {self.threads.gil_switch_interval_ms}")

@@ -16,6 +16,7 @@ from typing import Protocol
 
 from rgs_edge.core import spans
 from rgs_edge.core.clock import now_ns
+from rgs_edge.core.scheduling import use_realtime_scheduling
 from rgs_edge.core.types import StageTiming
 from rgs_edge.errors import StageError
 from rgs_edge.profiling.recorder import Profiler
@@ -67,6 +68,7 @@ class StageThread(threading.Thread):
         self.stale_dropped = 0
         self.tid: int | None = None
         self.nice = 0  # nice increment of this thread (runtime.threads.nice), set by the graph
+        self.rt_priority = 0  # its SCHED_RR priority (runtime.threads.realtime), 0 = normal; by the graph
 
     @property
     def stage(self) -> str:
@@ -76,6 +78,11 @@ class StageThread(threading.Thread):
         self.tid = threading.get_native_id()
         if self.nice:
             lower_this_thread_priority(self.nice)
+        if self.rt_priority and not use_realtime_scheduling(self.rt_priority):
+            log.warning("%s stage: SCHED_RR priority %d refused (no CAP_SYS_NICE, RLIMIT_RTPRIO too low): it "
+                        "runs under the normal scheduler; give the process LimitRTPRIO=%d (systemd) or set "
+                        "runtime.threads.realtime.%s: 0", self.stage, self.rt_priority, self.rt_priority,
+                        self.stage)
         self.profiler.thread(self.stage, self.tid)
         frame_id: int | None = None
         try:

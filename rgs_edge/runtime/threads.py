@@ -49,3 +49,4 @@ def lower_this_thread_priority(increment: int) -> int:
         return nice
     os.setpriority(os.PRIO_PROCESS, tid, min(nice + increment, 19))
     return os.getpriority(os.PRIO_PROCESS, tid)
+

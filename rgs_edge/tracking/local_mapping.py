@@ -25,6 +25,7 @@ import threading
 import numpy as np
 
 from rgs_edge.errors import StageError
+from rgs_edge.core.scheduling import use_normal_scheduling
 from rgs_edge.tracking.local_ba import LocalBAJob, LocalBAResult, solve_local_ba
 from rgs_edge.tracking.loop_closing import LoopScoreJob, score_loop_candidates
 
@@ -120,6 +121,9 @@ class LocalBAWorker:
         return done
 
     def _run(self) -> None:
+        # Started by the tracker's thread, whose scheduler it inherits: never real-time (BA is
+        # long and would hold a core against perception; runtime.threads.realtime).
+        use_normal_scheduling()
         if self._nice > 0:
             try:
                 tid = threading.get_native_id()
