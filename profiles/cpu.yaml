@@ -13,12 +13,14 @@ runtime:
       source: 10
       writer: 15
       perception: 6
-    # ... and the tracker under SCHED_RR: nice values only weight the cores' shares, and with
-    # three busy stages on two cores the tracker still waited for a core between its own steps
-    # (runtime/config.py StageRealtimeConfig; `rgs-edge bench pipeline` prints its p50 against
-    # its p50 alone). Refused without CAP_SYS_NICE or RLIMIT_RTPRIO: a warning, normal scheduling.
+    # ... and, offline, the tracker under SCHED_RR: nice values only weight the cores' shares,
+    # and with three busy stages on two cores the tracker still waited for a core between its
+    # own steps (`rgs-edge bench pipeline` prints its p50 against its p50 alone). Not on paced
+    # input, where perception's deadlines come first (runtime/config.py StageRealtimeConfig).
+    # Refused without CAP_SYS_NICE or RLIMIT_RTPRIO: a warning, normal scheduling.
     realtime:
       tracker: 1
+      modes: [offline]
 perception:
   detector: selfie          # MediaPipe selfie segmentation (ONNX, committed in models/), CPU
   # General model letterboxed, threshold 0.2, 10 px dilation (perception/config.py defaults).

@@ -39,12 +39,20 @@ class StageRealtimeConfig:
     Threads the stage starts (the tracker's local BA worker) go back to the normal scheduler.
     Needs CAP_SYS_NICE or RLIMIT_RTPRIO >= the priority (the systemd unit sets LimitRTPRIO);
     without it the stage warns once and keeps the normal scheduler. The frame stages and
-    restoration only: the source decodes ahead and the mapper spends a budget, neither is late."""
+    restoration only: the source decodes ahead and the mapper spends a budget, neither is late.
+    `modes`: the runtime.mode values it applies in. Paced (realtime) input has deadlines at
+    perception, whose ring drops frames when it falls behind; a real-time tracker there only
+    moves the waiting onto perception and costs frames (`rgs-edge bench pipeline` prints the
+    realtime run's p99 and drops)."""
 
     perception: int = 0
     tracker: int = 0
     writer: int = 0
     restoration: int = 0
+    modes: tuple[str, ...] = ("offline", "realtime")
+
+    def in_mode(self, mode: str) -> bool:
+        return mode in self.modes
 
     def for_stage(self, stage: str) -> int:
         return int(getattr(self, stage, 0))
@@ -139,6 +147,9 @@ class RuntimeConfig:
                 raise ConfigError(f"{path}.{key}: must be > 0, got {getattr(self, key)}")
         if self.max_frame_age_ms < 0:
             raise ConfigError(f"{path}.max_frame_age_ms: must be >= 0, got {self.max_frame_age_ms}")
+        bad = [m for m in self.threads.realtime.modes if m not in ("offline", "realtime")]
+        if bad:
+            raise ConfigError(f"{path}.threads.realtime.modes: offline and/or realtime, got {bad}")
         for stage in ("perception", "tracker", "writer", "restoration"):
             prio = self.threads.realtime.for_stage(stage)
             if not 0 <= prio <= 99:

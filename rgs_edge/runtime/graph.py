@@ -141,7 +141,8 @@ class Graph:
             self.threads.append(self.mapper_thread)
         for th in self.threads:
             th.nice = rt.threads.nice.for_stage(th.name.removeprefix("rgs-"))
-            if isinstance(th, StageThread):  # the mapper's thread runs its own loop, never real-time
+            # the mapper's thread runs its own loop, never real-time
+            if isinstance(th, StageThread) and rt.threads.realtime.in_mode(rt.mode):
                 th.rt_priority = rt.threads.realtime.for_stage(th.name.removeprefix("rgs-"))
 
     def names_by_tid(self) -> dict[int, str]:

@@ -51,6 +51,23 @@ def test_priorities_outside_1_99_are_refused():
         load_config("cpu", ["runtime.threads.realtime.tracker=100"])
 
 
-def test_the_cpu_profile_runs_the_tracker_real_time():
-    cfg = load_config("cpu")
-    assert cfg.runtime.threads.realtime.tracker == 1 and cfg.runtime.threads.realtime.perception == 0
+def test_the_cpu_profile_runs_the_tracker_real_time_offline_only():
+    rt = load_config("cpu").runtime.threads.realtime
+    assert rt.tracker == 1 and rt.perception == 0
+    assert rt.in_mode("offline") and not rt.in_mode("realtime")
+    with pytest.raises(ConfigError, match="runtime.threads.realtime.modes"):
+        load_config("cpu", ["runtime.threads.realtime.modes=[live]"])
+
+
+def test_the_graph_gives_the_priority_to_stage_threads_in_its_modes_only(tmp_path):
+    from rgs_edge.runtime.build import build_parts
+    from rgs_edge.runtime.graph import Graph
+    from rgs_edge.sources.synth import generate
+
+    seq = generate("static", tmp_path / "seq", n_frames=3, seed=1, width=64, height=48)
+    for mode, want in (("offline", 1), ("realtime", 0)):
+        cfg = load_config("cpu", ["mapper.enabled=false", "restoration.enabled=false", f"runtime.mode={mode}"])
+        parts = build_parts(cfg, f"tum:{seq}", None, tmp_path / f"out-{mode}")
+        (tmp_path / f"out-{mode}").mkdir()
+        graph = Graph(cfg, parts, tmp_path / f"out-{mode}")
+        assert graph.tracker_thread.rt_priority == want
