@@ -84,8 +84,9 @@ RANGES: dict[str, dict[str, str]] = {
         "stride": ">=1", "alpha_threshold": _UNIT, "depth_rel_threshold": ">=0", "init_opacity": "(0,1)",
         "scale_factor": ">0", "knn": ">=1", "min_scale_px": ">0", "max_scale_px": ">0", "min_depth_m": ">=0",
         "max_depth_m": ">0"},
-    "ThreadsConfig": {"opencv": "[0,256]", "blas": "[0,256]"},
+    "ThreadsConfig": {"opencv": "[0,256]", "blas": "[0,256]", "gil_switch_interval_ms": "[0,1000]"},
     "StageNiceConfig": {k: "[0,19]" for k in ("source", "perception", "tracker", "writer", "restoration", "mapper")},
+    "StageRealtimeConfig": {k: "[0,99]" for k in ("perception", "tracker", "writer", "restoration")},
     "MallocConfig": {"mmap_threshold_mb": "[0,1024]", "trim_threshold_mb": "[0,1024]"},
     "RuntimeConfig": {
         "ring_capacity": ">=1", "realtime_ring_capacity": ">=1", "max_frame_age_ms": ">=0",

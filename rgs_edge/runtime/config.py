@@ -150,14 +150,6 @@ class RuntimeConfig:
         bad = [m for m in self.threads.realtime.modes if m not in ("offline", "realtime")]
         if bad:
             raise ConfigError(f"{path}.threads.realtime.modes: offline and/or realtime, got {bad}")
-        for stage in ("perception", "tracker", "writer", "restoration"):
-            prio = self.threads.realtime.for_stage(stage)
-            if not 0 <= prio <= 99:
-                raise ConfigError(f"{path}.threads.realtime.{stage}: a SCHED_RR priority 1-99 or 0 (normal "
-                                  f"scheduling), got {prio}")
-        if self.threads.gil_switch_interval_ms < 0:
-            raise ConfigError(f"{path}.threads.gil_switch_interval_ms: must be >= 0 (0 = Python's default), "
-                              f"got {self.threads.gil_switch_interval_ms}")
 
 
 @dataclass(frozen=True, slots=True)
