@@ -17,7 +17,7 @@ runtime:
     # and with three busy stages on two cores the tracker still waited for a core between its
     # own steps (`rgs-edge bench pipeline` prints its p50 against its p50 alone). Not on paced
     # input, where perception's deadlines come first (runtime/config.py StageRealtimeConfig).
-    # Refused without CAP_SYS_NICE or RLIMIT_RTPRIO: a warning, normal scheduling.
+    # Refused without CAP_SYS_NICE or RLIMIT_RTPRIO: logged, normal scheduling.
     realtime:
       tracker: 1
       modes: [offline]

@@ -38,7 +38,7 @@ class StageRealtimeConfig:
     ready; the tracker blocks on its ring between frames, so it never holds a core idle-busy.
     Threads the stage starts (the tracker's local BA worker) go back to the normal scheduler.
     Needs CAP_SYS_NICE or RLIMIT_RTPRIO >= the priority (the systemd unit sets LimitRTPRIO);
-    without it the stage warns once and keeps the normal scheduler. The frame stages and
+    without it the stage logs that once and keeps the normal scheduler. The frame stages and
     restoration only: the source decodes ahead and the mapper spends a budget, neither is late.
     `modes`: the runtime.mode values it applies in. Paced (realtime) input has deadlines at
     perception, whose ring drops frames when it falls behind; a real-time tracker there only

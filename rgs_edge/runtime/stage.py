@@ -78,11 +78,12 @@ class StageThread(threading.Thread):
         self.tid = threading.get_native_id()
         if self.nice:
             lower_this_thread_priority(self.nice)
+        # Refused is not an error (a user's shell has RLIMIT_RTPRIO 0): the run goes on, said once.
         if self.rt_priority and not use_realtime_scheduling(self.rt_priority):
-            log.warning("%s stage: SCHED_RR priority %d refused (no CAP_SYS_NICE, RLIMIT_RTPRIO too low): it "
-                        "runs under the normal scheduler; give the process LimitRTPRIO=%d (systemd) or set "
-                        "runtime.threads.realtime.%s: 0", self.stage, self.rt_priority, self.rt_priority,
-                        self.stage)
+            log.info("%s stage: SCHED_RR priority %d refused (no CAP_SYS_NICE, RLIMIT_RTPRIO too low): it "
+                     "runs under the normal scheduler; give the process LimitRTPRIO=%d (systemd, ulimit -r) "
+                     "or set runtime.threads.realtime.%s: 0", self.stage, self.rt_priority, self.rt_priority,
+                     self.stage)
         self.profiler.thread(self.stage, self.tid)
         frame_id: int | None = None
         try:
