@@ -46,6 +46,18 @@ def _blur(src: np.ndarray, g: np.ndarray, c: int) -> np.ndarray:
 
 
 @numba.njit(inline="always")
+def _band_layout(n, c):
+    """Rows of n = W*C values -> (values per band, offset of pixel 0 in its band)."""
+    return (n // c + 2 * PAD) * c, PAD * c
+
+
+@numba.njit(inline="always")
+def _band(row, k, bw, o, n):
+    """Band k's n data values of one row (a view)."""
+    return row[k * bw + o:k * bw + o + n]
+
+
+@numba.njit(inline="always")
 def _zero_pads(row, k, bw, o, n):
     """Zero the pad pixels of one row of a K-band array (bands of bw values, data at [o, o + n))."""
     for b in range(k):
@@ -59,14 +71,13 @@ def _zero_pads(row, k, bw, o, n):
 def _render_moments_in(x, y, c):
     """x render, y target (H, W*C) f32 rows -> bands (x, x^2, xy)."""
     h, n = x.shape
-    bw = (n // c + 2 * PAD) * c
-    o = PAD * c
+    bw, o = _band_layout(n, c)
     st = np.empty((h, 3 * bw), np.float32)
     for i in range(h):
         row = st[i]
         _zero_pads(row, 3, bw, o, n)
         xr, yr = x[i], y[i]
-        m0, m1, m2 = row[o:o + n], row[bw + o:bw + o + n], row[2 * bw + o:2 * bw + o + n]
+        m0, m1, m2 = _band(row, 0, bw, o, n), _band(row, 1, bw, o, n), _band(row, 2, bw, o, n)
         for q in range(n):
             a = xr[q]
             m0[q] = a
@@ -79,14 +90,13 @@ def _render_moments_in(x, y, c):
 def _target_moments_in(y, c):
     """y target (H, W*C) f32 rows -> bands (y, y^2)."""
     h, n = y.shape
-    bw = (n // c + 2 * PAD) * c
-    o = PAD * c
+    bw, o = _band_layout(n, c)
     st = np.empty((h, 2 * bw), np.float32)
     for i in range(h):
         row = st[i]
         _zero_pads(row, 2, bw, o, n)
         yr = y[i]
-        m0, m1 = row[o:o + n], row[bw + o:bw + o + n]
+        m0, m1 = _band(row, 0, bw, o, n), _band(row, 1, bw, o, n)
         for q in range(n):
             b = yr[q]
             m0[q] = b
@@ -132,18 +142,17 @@ def ssim_rows(mr, mt, h, n, c, gscale, need_grad):
     """Blurred render bands mr and target bands mt of an image with rows of n = W*C values ->
     (ssim (H, n) per pixel and channel, gm: bands of gscale (H, n) * d ssim / d(mu_x, E[x^2],
     E[xy]), pads zero, or (1,1) when need_grad is False)."""
-    bw = (n // c + 2 * PAD) * c
-    o = PAD * c
+    bw, o = _band_layout(n, c)
     s_out = np.empty((h, n), np.float32)
     gm = np.empty((h, 3 * bw) if need_grad else (1, 1), np.float32)
     for i in range(h):
-        mx, exx, exy = mr[i, o:o + n], mr[i, bw + o:bw + o + n], mr[i, 2 * bw + o:2 * bw + o + n]
-        my, eyy = mt[i, o:o + n], mt[i, bw + o:bw + o + n]
+        mx, exx, exy = _band(mr[i], 0, bw, o, n), _band(mr[i], 1, bw, o, n), _band(mr[i], 2, bw, o, n)
+        my, eyy = _band(mt[i], 0, bw, o, n), _band(mt[i], 1, bw, o, n)
         s_row = s_out[i]
         if need_grad:
             row = gm[i]
             _zero_pads(row, 3, bw, o, n)
-            g0, g1, g2 = row[o:o + n], row[bw + o:bw + o + n], row[2 * bw + o:2 * bw + o + n]
+            g0, g1, g2 = _band(row, 0, bw, o, n), _band(row, 1, bw, o, n), _band(row, 2, bw, o, n)
             gs = gscale[i]
             for q in range(n):
                 s, g_mu, g_xx, g_xy = ssim_and_moment_grads(mx[q], my[q], exx[q], eyy[q], exy[q])
@@ -162,11 +171,10 @@ def grad_image(x, y, b, c, wgt, l1_scale):
     """dL/dx (H, W*C) from x, y (H, W*C) and the blurred SSIM moment gradient bands b, plus an
     L1 term's l1_scale * wgt (H, W*C) * sign(x - y) (0 where x == y, as torch's abs)."""
     h, n = x.shape
-    bw = (n // c + 2 * PAD) * c
-    o = PAD * c
+    bw, o = _band_layout(n, c)
     dx = np.empty((h, n), np.float32)
     for i in range(h):
-        b0, b1, b2 = b[i, o:o + n], b[i, bw + o:bw + o + n], b[i, 2 * bw + o:2 * bw + o + n]
+        b0, b1, b2 = _band(b[i], 0, bw, o, n), _band(b[i], 1, bw, o, n), _band(b[i], 2, bw, o, n)
         xr, yr, wr, dr = x[i], y[i], wgt[i], dx[i]
         for q in range(n):
             xv = xr[q]
