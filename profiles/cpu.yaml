@@ -23,7 +23,8 @@ runtime:
       modes: [offline]
 perception:
   detector: selfie          # MediaPipe selfie segmentation (ONNX, committed in models/), CPU
-  # General model letterboxed, threshold 0.2, 10 px dilation (perception/config.py defaults).
+  # General model letterboxed, threshold 0.2, 10 px dilation, and the background seen past an
+  # outline trimmed from every mask (perception/config.py defaults).
   # The segmenter is cheap on a CPU, so it runs every 2nd frame, more often than YOLOv8 on the
   # Orin: at every 5th the masks fall behind people walking close to the camera
   # (`rgs-edge bench perception` prints recall per cadence).

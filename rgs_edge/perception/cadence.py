@@ -37,7 +37,7 @@ from rgs_edge.core.types import Frame, Mask
 from rgs_edge.errors import ModelError
 from rgs_edge.perception.base import Detector
 from rgs_edge.perception.config import PerceptionConfig
-from rgs_edge.perception.masks import regions_not_covered
+from rgs_edge.perception.masks import regions_not_covered, trim_behind
 from rgs_edge.perception.motion import combine_masks, motion_mask
 from rgs_edge.perception.pose_feedback import PoseFeedback, predict_T_wc
 from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_mask, grid_intrinsics,
@@ -145,11 +145,18 @@ class MaskScheduler:
         cls: Mask | None = detected
         if cls is None and self._last is not None:
             cls = self._propagate(self._last, frame, poses, K)
+        if cls is not None:
+            # Only what a frame's mask shows is trimmed: detections are kept (and propagated)
+            # whole, their spill a margin for the propagation's own error.
+            cls = self._trimmed(cls, frame.depth_m)
         t2 = time.perf_counter_ns()
         motion = None
         if self.cfg.combine != "class":
             with span("perception.motion"):
                 motion = self._sane_motion(frame, self._motion(frame, poses, K, detected is not None), cls)
+            if motion is not None:
+                # The check's grid and its growth to surfaces spill past a moving object's outline too.
+                motion = self._trimmed(Mask(frame.frame_id, motion), frame.depth_m).dynamic
         residual = None
         if self.cfg.residual.enabled:
             with span("perception.residual"):
@@ -233,6 +240,15 @@ class MaskScheduler:
                           frame.frame_id, frame.name or "-", e)
                 self._error_logged = True
             return None
+
+    def _trimmed(self, mask: Mask, depth_m: np.ndarray) -> Mask:
+        """`mask` without the background past its outline (perception.trim; masks.trim_behind)."""
+        tc = self.cfg.trim
+        if tc.behind_m <= 0:
+            return mask
+        with span("perception.trim"):
+            dyn = trim_behind(mask.dynamic, depth_m, tc.band_px, tc.inner_px, tc.behind_m, tc.step)
+        return Mask(mask.frame_id, dyn, mask.detections, mask.source)
 
     def _keep(self, frame: Frame, mask: Mask) -> None:
         gray = gray_s = None

@@ -240,6 +240,26 @@ class MotionConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class TrimConfig:
+    """Class masks (detected and propagated) without the background past their outline
+    (perception/masks.py trim_behind): the segmenter's soft edge, the dilation and the
+    propagation grid all spill over it, and it is static."""
+
+    # A pixel of a mask's outer band farther than this (m, scaled up with depth: x max(1, z / 1 m))
+    # behind the nearest masked depth beside it is background. More than a body's own relief
+    # seen at the outline, less than the gap to a wall behind a person. 0 = off.
+    behind_m: float = 0.15
+    # Width (px) of the outer band (the dilation plus the segmenter's spill) and the search
+    # radius of the nearest masked depth.
+    band_px: int = 20
+    # Pixels within this of what stays are kept: keypoints on an outline straddle it.
+    inner_px: int = 3
+    # Works on every step-th pixel: a band 20 px wide and the depths beside it need no finer
+    # grid (step 4 masked no more static pixels than step 2, at a quarter of the cost).
+    step: int = 4
+
+
+@dataclass(frozen=True, slots=True)
 class ResidualConfig:
     """Regions from the tracker's reprojection outliers (perception/residual_regions.py): matched
     keypoints that the pose rejects and that cluster, moving alike, sit on something moving on
@@ -316,6 +336,7 @@ class PerceptionConfig:
     propagate: PropagateConfig = PropagateConfig()
     motion: MotionConfig = MotionConfig()
     residual: ResidualConfig = ResidualConfig()
+    trim: TrimConfig = TrimConfig()
 
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_KEYS
 

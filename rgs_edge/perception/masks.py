@@ -67,6 +67,81 @@ def dilate(mask: np.ndarray, px: int) -> np.ndarray:
     return cv2.dilate(mask.view(np.uint8), k).astype(bool)
 
 
+def trim_behind(mask: np.ndarray, depth_m: np.ndarray, band_px: int, inner_px: int, behind_m: float,
+                step: int = 2) -> np.ndarray:
+    """mask (H,W) bool without the pixels of its outer band (within band_px of its outline) that
+    lie farther than behind_m * max(1, z / 1 m) behind the nearest masked depth within band_px,
+    except those within inner_px of what stays: the background seen past a person's outline,
+    which the segmenter's soft edge and the dilation took along (static, and the tracker's).
+    depth_m (H,W) float32, 0 = no depth (never behind). Pixels at the image edge have no outline
+    there (a person cut by the edge keeps their cut side); a body part behind a nearer one (a
+    torso behind an arm) is inside the mask, not in its band, and stays. Works on every
+    `step`-th pixel (the band and the depths need no finer grid); what it drops is never more
+    than the mask. behind_m <= 0: the mask unchanged."""
+    check_array("trim mask", mask, (None, None), np.bool_)
+    check_array("trim depth_m", depth_m, mask.shape, np.float32)
+    if behind_m <= 0 or band_px <= 0 or not mask.any():
+        return mask.copy()
+    s = max(1, int(step))
+    h, w = mask.shape
+    r = max(1, round(band_px / s))
+    # Inside the mask's bounding box on the grid (what it drops lies in it): a person's box is
+    # a fraction of the frame, a motion region's far less.
+    grid = np.ascontiguousarray(mask[::s, ::s])
+    x0, y0, bw, bh = cv2.boundingRect(grid.view(np.uint8))
+    if bw == 0:
+        return mask.copy()
+    y1, x1 = y0 + bh, x0 + bw
+    m = grid[y0:y1, x0:x1]
+    d = np.ascontiguousarray(depth_m[y0 * s:y1 * s:s, x0 * s:x1 * s:s])
+    k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)  # square: separable, a few times cheaper than a disc
+    valid = d > 0
+    near = cv2.erode(np.where(m & valid, d, np.float32(np.inf)).astype(np.float32), k)
+    with np.errstate(invalid="ignore"):
+        behind = valid & (d - near > behind_m * np.maximum(1.0, near))
+    # erode's border counts as mask: right at the image edge there is no outline; at the box's
+    # other sides the outline is the mask's own (it ends there)
+    band = m & ~_erode_in_frame(m, k, (y0, x0), (-(-h // s), -(-w // s)))
+    core = m & ~(band & behind)
+    # at least one sample with any inner ring: a sample stands for the s x s pixels after it,
+    # and the one just before a body's first sample may hold the body's first pixels
+    ri = -(-max(0, int(inner_px)) // s)
+    keep = core | (dilate(core, ri) & m) if ri > 0 else core
+    drop = m & ~keep
+    out = mask.copy()
+    if not drop.any():
+        return out
+    up = cv2.resize(drop.view(np.uint8), (drop.shape[1] * s, drop.shape[0] * s),
+                    interpolation=cv2.INTER_NEAREST).view(bool) if s > 1 else drop
+    box = out[y0 * s:y1 * s, x0 * s:x1 * s]
+    box &= ~up[:box.shape[0], :box.shape[1]]
+    return out
+
+
+def _erode_in_frame(m: np.ndarray, k: np.ndarray, origin: tuple[int, int], grid_hw: tuple[int, int]) -> np.ndarray:
+    """cv2.erode of the crop `m` (bool) of a mask whose grid is grid_hw, `m` starting at origin:
+    beyond the grid's edge everything counts as mask (no outline at the image edge), beyond the
+    crop's other sides nothing does (the mask has no pixel there)."""
+    y0, x0 = origin
+    gh, gw = grid_hw
+    ch, cw = m.shape
+    r = k.shape[0] // 2
+    # pad by r: with 1 (mask) where the pad lies beyond the image, 0 where inside it
+    top, bottom = (1 if y0 == 0 else 0), (1 if y0 + ch >= gh else 0)
+    left, right = (1 if x0 == 0 else 0), (1 if x0 + cw >= gw else 0)
+    p = np.zeros((ch + 2 * r, cw + 2 * r), np.uint8)
+    p[r:r + ch, r:r + cw] = m
+    if top:
+        p[:r] = 1
+    if bottom:
+        p[r + ch:] = 1
+    if left:
+        p[:, :r] = 1
+    if right:
+        p[:, r + cw:] = 1
+    return cv2.erode(p, k)[r:r + ch, r:r + cw].view(bool)
+
+
 def remove_small(mask: np.ndarray, min_area_px: int) -> np.ndarray:
     """Drop 8-connected components smaller than `min_area_px`."""
     check_array("remove_small mask", mask, (None, None), np.bool_)
@@ -79,11 +154,13 @@ def remove_small(mask: np.ndarray, min_area_px: int) -> np.ndarray:
 
 
 def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dilate_px: int,
-               class_name: str, class_id: int = 0) -> tuple[np.ndarray, tuple[Detection, ...]]:
+               class_name: str, class_id: int = 0, grow=None) -> tuple[np.ndarray, tuple[Detection, ...]]:
     """remove_small, dilate and one Detection per kept blob from a single labelling:
     -> (mask (H,W) bool without blobs under min_area_px, dilated by dilate_px; one Detection per
     kept 8-connected blob, its box grown by dilate_px and clipped to the image, score = mean prob
-    over the blob). Blobs that only the dilation joins stay separate detections."""
+    over the blob). Blobs that only the dilation joins stay separate detections.
+    grow: (mask, px) -> mask, the dilation (default `dilate`; e.g. dilate_not_behind bound to
+    the frame's depth)."""
     check_array("blobs_kept mask", mask, (None, None), np.bool_)
     if not mask.any():
         return mask.copy(), ()
@@ -105,7 +182,7 @@ def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dila
         score = float(prob[y:y + bh, x:x + bw][inside].mean()) if prob is not None else 1.0
         box = (float(max(0, x - d)), float(max(0, y - d)), float(min(w, x + bw + d)), float(min(h, y + bh + d)))
         dets.append(Detection(class_id, class_name, score, box))
-    return dilate(kept, d), tuple(dets)
+    return (grow or dilate)(kept, d), tuple(dets)
 
 
 def depth_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05) -> tuple[np.ndarray, int]:

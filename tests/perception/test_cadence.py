@@ -11,9 +11,9 @@ from rgs_edge.core.types import Frame, Intrinsics, Mask, Pose
 from rgs_edge.errors import ModelError
 from rgs_edge.perception.cadence import MaskScheduler, detection_due
 from rgs_edge.perception.config import (
-    DetectConfig, MotionConfig, PerceptionConfig, PropagateConfig, ScheduleConfig)
+    DetectConfig, MotionConfig, PerceptionConfig, PropagateConfig, ScheduleConfig, TrimConfig)
 from rgs_edge.perception.pose_feedback import predict_T_wc
-from rgs_edge.perception.masks import mask_iou
+from rgs_edge.perception.masks import dilate, mask_iou
 from tests.perception.scene import H, K, W, WALL, Patch, pose, render
 
 INTR = Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], W, H)
@@ -299,7 +299,9 @@ def test_onnxruntime_run_error_takes_the_model_error_path(monkeypatch):
 
 def test_memory_max_overlap_drops_the_carried_copy_of_a_person_found_again():
     frames, truth, poses = _sequence(8)
-    base = PerceptionConfig(schedule=ScheduleConfig(every_n=2), propagate=PropagateConfig(grow_px_per_frame=0.0))
+    # untrimmed: the sloppy detection's wall pixels must stay what the detector gave
+    base = PerceptionConfig(schedule=ScheduleConfig(every_n=2), propagate=PropagateConfig(grow_px_per_frame=0.0),
+                            trim=TrimConfig(behind_m=0.0))
     union = _run(MaskScheduler(base, ForgetfulDetector(truth, {4})), frames, poses)
     strict_cfg = dataclasses.replace(base, detect=DetectConfig(memory=True, memory_max_overlap=0.3))
     shifted = {i: np.roll(t, 6, axis=1) if i == 2 else t for i, t in truth.items()}  # a sloppy detection
@@ -342,3 +344,28 @@ def test_a_motion_check_due_on_a_detection_frame_waits_one_frame(monkeypatch):
     assert det.calls == [0, 2, 4, 6, 8, 10, 12]
     assert checked_at and not set(checked_at) & set(det.calls)  # never on a detection frame
     assert checked_at == list(range(3, 13, 2))  # and still every 2nd frame
+
+
+class SpillingDetector(OracleDetector):
+    """The truth grown by 12 px: a segmenter's soft edge plus its dilation, over the wall behind."""
+
+    def detect(self, frame: Frame) -> Mask:
+        m = super().detect(frame)
+        return Mask(m.frame_id, dilate(m.dynamic, 12), (), "detector")
+
+
+@pytest.mark.parametrize("scale", [1, 4])
+def test_trim_takes_the_wall_behind_the_person_out_of_detected_and_propagated_masks(scale):
+    frames, truth, poses = _sequence(6)
+    base = PerceptionConfig(schedule=ScheduleConfig(every_n=3, pose_lag_frames=0),
+                            propagate=PropagateConfig(grow_px_per_frame=0.0, scale=scale),
+                            trim=TrimConfig(behind_m=0.0))
+    plain = _run(MaskScheduler(base, SpillingDetector(truth)), frames, poses)
+    trimmed = _run(MaskScheduler(dataclasses.replace(base, trim=TrimConfig(behind_m=0.15, band_px=20, inner_px=2)),
+                                 SpillingDetector(truth)), frames, poses)
+    assert [m.source for m in trimmed] == [m.source for m in plain]
+    for p, t in zip(plain, trimmed):
+        g = truth[t.frame_id]
+        spill_p, spill_t = np.count_nonzero(p.dynamic & ~g), np.count_nonzero(t.dynamic & ~g)
+        assert spill_t < 0.4 * spill_p, (t.frame_id, t.source, spill_t, spill_p)  # the wall 1.5 m behind goes
+        assert np.count_nonzero(t.dynamic & g) >= 0.97 * np.count_nonzero(p.dynamic & g)  # the person stays

@@ -33,7 +33,8 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "residual.enabled": False, "residual.radius_px": 24, "residual.min_points": 4,
                "residual.residual_tol_px": 3.0, "residual.frames": 3,
                "detect.flush_min_fraction": 0.15, "detect.flush_jump_m": 0.1, "motion.flow_preset": "medium",
-               "detect.flush_keep_border": False, "detect.selfie.post_step": 2}
+               "detect.flush_keep_border": False, "detect.selfie.post_step": 2,
+               "trim.behind_m": 0.15, "trim.band_px": 20, "trim.inner_px": 3, "trim.step": 4}
 
 
 def _lookup(d: dict, dotted: str):

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.perception.masks import components, drop_flush_blobs, outline_step_fraction
+from rgs_edge.perception.masks import (components, dilate, drop_flush_blobs, outline_step_fraction,
+                                      trim_behind)
 
 
 def _room(h=120, w=160):
@@ -142,3 +143,57 @@ def test_components_are_opencvs_default_labelling():
     assert n == n0 > 5
     np.testing.assert_array_equal(lab, lab0)
     np.testing.assert_array_equal(stats, stats0)
+
+
+
+def _person_before_wall(wall_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 40x30 px body at 1 m in a 120x160 frame, the rest at wall_m; its mask dilated by 10 px."""
+    depth = np.full((120, 160), wall_m, np.float32)
+    body = np.zeros((120, 160), bool)
+    body[40:80, 60:90] = True
+    depth[body] = 1.0
+    return body, depth
+
+
+def test_trim_drops_the_background_past_the_outline_and_keeps_an_inner_ring():
+    body, depth = _person_before_wall(3.0)
+    out = trim_behind(dilate(body, 10), depth, 20, 4, 0.15, step=1)
+    assert np.array_equal(out, dilate(body, 4))  # the wall 2 m behind goes, the 4 px ring stays
+    # The body's unmasked fringe (level with it) stays to the full 10 px.
+    depth[40:80, 90:100] = 1.02
+    out = trim_behind(dilate(body, 10), depth, 20, 4, 0.15, step=1)
+    assert out[60, 99] and not out[60, 101] and out[60, 56] and not out[60, 55]
+
+
+def test_trim_keeps_level_surfaces_pixels_without_depth_and_the_cut_side_at_the_image_edge():
+    body, depth = _person_before_wall(1.1)  # within 0.15 m: level, not behind
+    assert np.array_equal(trim_behind(dilate(body, 10), depth, 20, 4, 0.15, step=1), dilate(body, 10))
+    body, depth = _person_before_wall(3.0)
+    depth[:, 95:] = 0.0  # no depth right of the body
+    out = trim_behind(dilate(body, 10), depth, 20, 4, 0.15, step=1)
+    assert out[60, 99] and not out[60, 52]
+    # A body cut by the left image edge: the columns at the edge have no outline there.
+    body, depth = _person_before_wall(3.0)
+    body[0:120, 0:90] = True  # top to bottom: no outline but on the right
+    depth[body] = 1.0
+    depth[:, 0:10] = 3.0  # far, within 10 px of the left image edge: no outline there
+    out = trim_behind(body, depth, 20, 4, 0.15, step=1)
+    assert out[:, 0:10].all()
+
+
+def test_a_farther_body_inside_the_mask_is_not_trimmed():
+    body, depth = _person_before_wall(4.0)
+    depth[40:80, 60:75] = 0.8  # an arm in front of the torso, inside the mask
+    mask = dilate(body, 2)
+    out = trim_behind(mask, depth, 6, 1, 0.15, step=1)
+    assert out[45:75, 66:84].all()  # the torso beside the arm, away from the outline
+
+
+def test_trim_on_a_grid_and_off():
+    body, depth = _person_before_wall(3.0)
+    mask = dilate(body, 10)
+    out = trim_behind(mask, depth, 20, 4, 0.15, step=2)
+    assert not (out & ~mask).any() and out[body].all() and not out[60, 52]
+    assert np.array_equal(trim_behind(mask, depth, 20, 4, 0.0), mask)
+    with pytest.raises(ShapeError, match="trim depth_m"):
+        trim_behind(mask, depth[:-1], 20, 4, 0.15)

@@ -24,6 +24,9 @@ perception:
   motion:
     flow_px: 0.0
     downscale: 4
+  # masks untrimmed, as the golden commits made them
+  trim:
+    behind_m: 0.0
 tracker:
   local_ba:
     mode: inline
