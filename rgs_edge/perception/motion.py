@@ -164,12 +164,14 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
 
 
 def _downsample_gray(gray: np.ndarray, s: int) -> np.ndarray:
-    """Area-averaged grey image on the subsampled grid (flow wants smooth images, unlike depth)."""
+    """Grey image on the subsampled grid of depth[::s, ::s], each sample the mean of the s x s
+    pixels around its pixel (flow wants smooth images, unlike depth): a box filter, then every
+    s-th pixel. INTER_AREA would take its slow general path where s does not divide the frame
+    (640 / 3), at 4-5 times the cost, and its cells drift off the depth samples there."""
     if s == 1:
         return np.ascontiguousarray(gray)
-    h, w = gray.shape
-    hs, ws = (h + s - 1) // s, (w + s - 1) // s  # the same grid size as depth[::s, ::s]
-    return cv2.resize(gray, (ws, hs), interpolation=cv2.INTER_AREA)
+    box = cv2.boxFilter(gray, -1, (s, s), normalize=True, borderType=cv2.BORDER_REPLICATE)
+    return np.ascontiguousarray(box[::s, ::s])
 
 
 def combine_masks(class_mask: np.ndarray | None, motion: np.ndarray | None, mode: str,

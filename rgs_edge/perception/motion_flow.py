@@ -97,18 +97,27 @@ def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np
     and with fb_max_px > 0 a forward-backward error above it: forward_backward_error).
     debias removes the median residual vector first (tracked-pose error is a near-uniform shift)."""
     check_image_pair("flow gray/depth", gray_cur, depth_cur_m)
+    check_array("flow depth_cur_m", depth_cur_m, (None, None), np.float32)
     obs = dense_flow(gray_cur, gray_ref, preset)
-    pred = predicted_flow(depth_cur_m, T_ref_cur, K, proj)
-    r = obs - pred
-    ok = np.isfinite(r[..., 0]) & textured(gray_cur, min_eig)
+    h, w = depth_cur_m.shape
+    u, v, z = proj if proj is not None else project_depth_dense(depth_cur_m, T_ref_cur, K)
+    # Observed minus predicted flow per component (predicted_flow's maths without its (H,W,2)
+    # array and NaN fill: this runs on every motion check)
+    xx, yy = _pixel_grid(h, w)
+    rx = (obs[..., 0] + xx) - u
+    ry = (obs[..., 1] + yy) - v
+    with np.errstate(invalid="ignore"):  # NaN (no depth) compares False: not ok
+        ok = (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    ok &= textured(gray_cur, min_eig)
     if fb_max_px > 0:
         with np.errstate(invalid="ignore"):
             ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= fb_max_px
+    mag = np.hypot(rx, ry)
     if debias:
-        small = ok & (np.hypot(r[..., 0], r[..., 1]) < DEBIAS_MAX_PX)  # NaN compares False
+        small = ok & (mag < DEBIAS_MAX_PX)  # NaN compares False
         if np.count_nonzero(small) > 100:
-            r -= np.median(r[small], axis=0)
-    mag = np.hypot(r[..., 0], r[..., 1]).astype(np.float32)
+            mag = np.hypot(rx - np.median(rx[small]), ry - np.median(ry[small]))
+    mag = mag.astype(np.float32)
     mag[~ok] = np.nan
     return mag
 
