@@ -72,20 +72,27 @@ def surface_segments(depth_m: np.ndarray, K: np.ndarray, rel_jump: float = 0.03,
     check_array("surface depth", depth_m, (None, None), np.float32)
     h, w = depth_m.shape
     d = depth_m
-    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    P = np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], -1).astype(np.float32)
-    P = cv2.GaussianBlur(P, (5, 5), 0)  # normals from raw sensor depth are too noisy
-    # Per component planes: numpy's reductions over a last axis of 3 cost more than the maths.
-    X, Y, Z = (np.ascontiguousarray(P[..., i]) for i in range(3))
-    dx = [np.zeros((h, w), np.float32) for _ in range(3)]
-    dy = [np.zeros((h, w), np.float32) for _ in range(3)]
-    for c, A in enumerate((X, Y, Z)):
-        dx[c][:, 1:-1] = A[:, 2:] - A[:, :-2]
-        dy[c][1:-1] = A[2:] - A[:-2]
+    # The back-projected points, one plane per coordinate (x = a(u) z, y = b(v) z), each
+    # smoothed: normals from raw sensor depth are too noisy. Per-plane maths: numpy's
+    # reductions over a last axis of 3, and stacking and splitting the planes, cost more.
+    a = (np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0])
+    b = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
+    X, Y, Z = (cv2.GaussianBlur(A, (5, 5), 0) for A in (a * d, b * d, d))
+
+    def grad(A: np.ndarray, axis: int) -> np.ndarray:  # central difference, 0 on the border
+        g = np.zeros((h, w), np.float32)
+        if axis == 1:
+            np.subtract(A[:, 2:], A[:, :-2], out=g[:, 1:-1])
+        else:
+            np.subtract(A[2:], A[:-2], out=g[1:-1])
+        return g
+
+    dx = [grad(A, 1) for A in (X, Y, Z)]
+    dy = [grad(A, 0) for A in (X, Y, Z)]
     nx = dx[1] * dy[2] - dx[2] * dy[1]
     ny = dx[2] * dy[0] - dx[0] * dy[2]
     nz = dx[0] * dy[1] - dx[1] * dy[0]
-    inv = 1.0 / (np.sqrt(nx * nx + ny * ny + nz * nz) + 1e-9)
+    inv = 1.0 / (np.sqrt(nx * nx + ny * ny + nz * nz) + np.float32(1e-9))
     nx, ny, nz = nx * inv, ny * inv, nz * inv
     edge = d <= 0
     zr = np.maximum(d, 0.1)
