@@ -189,6 +189,13 @@ def depth_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05) -
     """mask (h,w) bool split where the depth jumps by more than rel_jump * z between neighbours
     -> (labels (h,w) int32, 0 = outside or on a jump; count). A segmenter blob that runs from a
     person over a poster behind them comes apart at the person's outline."""
+    lab, n, _ = _labelled_parts(mask, depth_m, rel_jump)
+    return lab, n
+
+
+def _labelled_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05
+                    ) -> tuple[np.ndarray, int, np.ndarray]:
+    """depth_parts with each part's statistics (count+1, 5) int32, columns as cv2.CC_STAT_*."""
     d = depth_m
     edge = ~mask | (d <= 0)
     zr = np.maximum(d, 0.1)
@@ -197,8 +204,14 @@ def depth_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05) -
     jy = (np.abs(d[1:] - d[:-1]) > rel_jump * zr[1:]) & ok[1:] & ok[:-1]
     edge[:, 1:] |= jx
     edge[1:] |= jy
-    n, lab = cv2.connectedComponents((~edge).view(np.uint8), connectivity=4)
-    return lab.astype(np.int32), n - 1
+    return _labelled(~edge)
+
+
+def _labelled(mask: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
+    """4-connected parts of a (h,w) bool mask -> (labels int32, count, stats (count+1, 5) int32,
+    columns as cv2.CC_STAT_*)."""
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+    return lab, n - 1, stats
 
 
 def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
@@ -218,31 +231,24 @@ def outline_step_fraction(mask: np.ndarray, depth_m: np.ndarray, jump_m: float,
     arm) is not."""
     check_array("outline mask", mask, (None, None), np.bool_)
     check_array("outline depth_m", depth_m, mask.shape, np.float32)
-    lab, n = depth_parts(mask, depth_m)
+    lab, n, stats = _labelled_parts(mask, depth_m)
     n_ring, n_step, n_level = (np.zeros(n + 1, np.int64) for _ in range(3))
     if n == 0:
         return lab, n_ring, n_step, n_level
-    # Parts of fewer than min_part_px samples (splinters between depth jumps, often half of
-    # the parts of a person's mask) get no ring: they say nothing about a surface, and a ring
-    # each costs more than the rest of the check.
-    area = np.bincount(lab.ravel(), minlength=n + 1)
     h, w = mask.shape
     r = max(1, int(ring_px))
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     inside = np.zeros((h, w), bool)
     inside[r:h - r, r:w - r] = True
     valid = (depth_m > 0) & inside
-    boxes = {}
-    ys, xs = np.nonzero(lab)
-    order = np.argsort(lab[ys, xs], kind="stable")
-    ls = lab[ys, xs][order]
-    cuts = np.flatnonzero(np.diff(ls)) + 1
-    for ids_y, ids_x, i in zip(np.split(ys[order], cuts), np.split(xs[order], cuts), ls[np.r_[0, cuts]]):
-        boxes[int(i)] = (max(0, ids_y.min() - r), min(h, ids_y.max() + r + 1),
-                         max(0, ids_x.min() - r), min(w, ids_x.max() + r + 1))
-    for i, (y0, y1, x0, x1) in boxes.items():
-        if area[i] < min_part_px:
+    for i in range(1, n + 1):
+        bx, by, bw, bh, area = (int(v) for v in stats[i])
+        # Parts of fewer than min_part_px samples (splinters between depth jumps, often half
+        # of the parts of a person's mask) get no ring: they say nothing about a surface, and
+        # a ring each costs more than the rest of the check.
+        if area < min_part_px:
             continue
+        y0, y1, x0, x1 = max(0, by - r), min(h, by + bh + r), max(0, bx - r), min(w, bx + bw + r)
         part = lab[y0:y1, x0:x1] == i
         d = depth_m[y0:y1, x0:x1]
         near_in = cv2.erode(np.where(part & (d > 0), d, np.float32(np.inf)).astype(np.float32), k)
