@@ -13,7 +13,6 @@ import logging
 import time
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array
