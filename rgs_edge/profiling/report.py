@@ -100,7 +100,7 @@ def _cell(v) -> str:
 
 def render_markdown(rep: dict) -> str:
     run, thr = rep["run"], rep["throughput"]
-    lines = [f"# rgs-edge run report", "",
+    lines = ["# rgs-edge run report", "",
              f"* status: **{_cell(run.get('status'))}**"
              + (f" ({run['stop_reason']})" if run.get("stop_reason") else ""),
              f"* source: `{_cell(run.get('source'))}`, mode: {_cell(run.get('mode'))}, "

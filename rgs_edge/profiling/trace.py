@@ -10,7 +10,6 @@ Times are microseconds since the run's start (the profiler's t0).
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterable
 from pathlib import Path
 

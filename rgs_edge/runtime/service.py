@@ -23,12 +23,12 @@ import signal
 import sys
 import threading
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 from rgs_edge.core.clock import now_ns
 from rgs_edge.core.types import Keyframe, MapStats, TrackResult
-from rgs_edge.errors import ConfigError, RgsEdgeError, StageError
+from rgs_edge.errors import RgsEdgeError, StageError
 from rgs_edge.mapping.base import Mapper
 from rgs_edge.runtime.config import ServiceConfig  # re-exported: callers import it from here
 from rgs_edge.runtime.build import PipelineParts, build_parts

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.geometry import make_T, so3_exp
-from rgs_edge.core.types import Frame, Intrinsics, Mask, Pose
+from rgs_edge.core.types import Frame, Intrinsics, Mask
 
 TEX = 1024  # texels per texture side
 

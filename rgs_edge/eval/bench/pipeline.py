@@ -296,8 +296,8 @@ def format_pipeline(res: PipelineBenchResult) -> str:
         for name in r.stage_p50_ms:
             lines.append(f"  {name:22s} CPU {_f(r.stage_cpu_ms.get(name), '7.2f')}   p50 {_f(r.stage_p50_ms[name], '7.2f')}")
         if r.kind == "realtime" and r.stage_wait_ms:
-            lines.append(f"  where end-to-end latency accumulates (wall ms p50 / p99): waiting in the ring, "
-                         f"then running")
+            lines.append("  where end-to-end latency accumulates (wall ms p50 / p99): waiting in the ring, "
+                         "then running")
             for name, w in r.stage_wait_ms.items():
                 run = r.stage_run_ms.get(name, {})
                 lines.append(f"    {name:20s} wait {_f(w.get('p50'), '7.1f')} / {_f(w.get('p99'), '7.1f')}   run "
@@ -307,7 +307,7 @@ def format_pipeline(res: PipelineBenchResult) -> str:
                          f"a stage drops a frame older than runtime.max_frame_age_ms): {drops}")
         parts = {n: v for n, v in r.span_cpu_ms.items() if n.split(".")[0] in ("perception", "tracker")}
         if parts:
-            lines.append(f"  inside (thread CPU ms per item of the stage):")
+            lines.append("  inside (thread CPU ms per item of the stage):")
             for name, v in sorted(parts.items()):
                 lines.append(f"    {name:24s} {_f(v, '7.2f')}")
     ta, off = res.tracker_alone, res.run("off")
