@@ -58,6 +58,11 @@ perception:
     flow_px: 2.0
     flow_fb_px: 0.5
     downscale: 3
+  # ... and what neither sees (a close torso without a head, in a plaid shirt that defeats
+  # the flow's round trip) the tracker does: matches its pose rejects, clustered and moving
+  # alike, mask their region for the next frames (perception/residual_regions.py).
+  residual:
+    enabled: true
   # `rgs-edge bench tracker` prints the ATE and dynamic-pixel recall of these masks beside
   # ground-truth masks and no removal.
 tracker:

@@ -30,7 +30,7 @@ CPU_PERCEPTION_AT_09BF4BA = {
 CHANGED_SINCE = {"motion_downscale": 3, "session": {**CPU_PERCEPTION_AT_09BF4BA["session"], "cpu_threads": 1},
                  "motion_flow_px": 2.0}
 ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_max_overlap": 0.3,
-               "residual.enabled": False, "residual.radius_px": 24, "residual.min_points": 4,
+               "residual.enabled": True, "residual.radius_px": 24, "residual.min_points": 4,
                "residual.residual_tol_px": 3.0, "residual.frames": 3,
                "detect.flush_min_fraction": 0.15, "detect.flush_jump_m": 0.1, "motion.flow_preset": "medium",
                "detect.flush_keep_border": False, "detect.selfie.post_step": 2,
