@@ -96,6 +96,7 @@ class MaskScheduler:
         self._motion_reject_logged = False
         self._flow = RegionFlow(half=True) if cfg.propagate.flow and cfg.propagate.scale > 1 else None
         self._gray_s: tuple[int, np.ndarray] | None = None  # (frame_id, grid grey image) of the newest frame
+        self._residual_regions: dict[int, np.ndarray] = {}  # tracked frame -> its residual region
         self.counts: Counter = Counter()
         self.last_ms: dict[str, float] = {}
 
@@ -313,8 +314,13 @@ class MaskScheduler:
         out = None
         T_wc_cur = predict_T_wc(poses, frame.frame_id)
         h, w = frame.depth_m.shape
-        for f in sorted(f for f in outliers if f in poses and f in depths)[-rc.frames:]:
-            reg = residual_region(outliers[f], h, w, rc.radius_px, rc.min_points, rc.residual_tol_px)
+        recent = sorted(f for f in outliers if f in poses and f in depths)[-rc.frames:]
+        # A tracked frame's region is the same for every frame it is carried to: made once.
+        self._residual_regions = {f: self._residual_regions[f] if f in self._residual_regions else
+                                  residual_region(outliers[f], h, w, rc.radius_px, rc.min_points, rc.residual_tol_px)
+                                  for f in recent}
+        for f in recent:
+            reg = self._residual_regions[f]
             if not reg.any():
                 continue
             self.counts["residual_regions"] += 1

@@ -171,12 +171,16 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
 
 
 def _downsample_gray(gray: np.ndarray, s: int) -> np.ndarray:
-    """Grey image on the subsampled grid of depth[::s, ::s], each sample the mean of the s x s
-    pixels around its pixel (flow wants smooth images, unlike depth): a box filter, then every
-    s-th pixel. INTER_AREA would take its slow general path where s does not divide the frame
-    (640 / 3), at 4-5 times the cost, and its cells drift off the depth samples there."""
+    """Grey image on the subsampled grid of depth[::s, ::s] (flow wants smooth images, unlike
+    depth). Where s divides the frame: INTER_AREA's s x s cell means (its fast integer path).
+    Elsewhere (640 / 3) INTER_AREA takes its general path, at 4-5 times the cost, and its cells
+    drift off the depth samples: there each sample is the mean of the s x s pixels around its
+    pixel (a box filter, then every s-th pixel)."""
     if s == 1:
         return np.ascontiguousarray(gray)
+    h, w = gray.shape
+    if h % s == 0 and w % s == 0:
+        return cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
     box = cv2.boxFilter(gray, -1, (s, s), normalize=True, borderType=cv2.BORDER_REPLICATE)
     return np.ascontiguousarray(box[::s, ::s])
 

@@ -39,12 +39,23 @@ def residual_region(outliers_px: np.ndarray, height: int, width: int, radius_px:
                     min_points: int, residual_tol_px: float) -> np.ndarray:
     """(height,width) bool: discs of radius_px around the clustered outliers (see `clustered`),
     closed with a disc of the same size so a cluster's discs join into one region."""
-    out = np.zeros((height, width), np.uint8)
+    out = np.zeros((height, width), bool)
     keep = clustered(outliers_px, radius_px, min_points, residual_tol_px)
     if not keep.any():
-        return out.astype(bool)
+        return out
     r = max(1, int(radius_px))
-    for u, v in np.rint(outliers_px[keep, :2]).astype(np.int64):
-        cv2.circle(out, (int(u), int(v)), r, 1, -1)
+    uv = np.rint(outliers_px[keep, :2]).astype(np.int64)
+    # The closing only inside the discs' box grown by 2r + 1 (a full-frame closing with a disc
+    # of 49 px cost tens of ms): the dilation stays within r of the discs, and the erosion of
+    # those pixels never reaches the crop's edge, so the crop gives the full frame's result.
+    m = 2 * r + 1
+    x0, y0 = max(0, int(uv[:, 0].min()) - r - m), max(0, int(uv[:, 1].min()) - r - m)
+    x1, y1 = min(width, int(uv[:, 0].max()) + r + m + 1), min(height, int(uv[:, 1].max()) + r + m + 1)
+    if x0 >= x1 or y0 >= y1:
+        return out  # every cluster outside the image
+    crop = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    for u, v in uv:
+        cv2.circle(crop, (int(u) - x0, int(v) - y0), r, 1, -1)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    return cv2.morphologyEx(out, cv2.MORPH_CLOSE, k).astype(bool)
+    out[y0:y1, x0:x1] = cv2.morphologyEx(crop, cv2.MORPH_CLOSE, k).view(bool)
+    return out
