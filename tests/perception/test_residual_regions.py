@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
@@ -65,3 +66,17 @@ def test_scheduler_masks_the_outlier_region_reported_by_the_tracker():
     assert not got_on[5].dynamic.any()  # frames 3 and 4 reported no cluster
     assert not any(m.dynamic.any() for m in got_off)
     assert on.counts["residual_regions"] == 2
+
+
+def test_region_is_the_full_frame_closing_of_the_discs_near_the_image_edges_too():
+    rng = np.random.default_rng(3)
+    for centre in ([5.0, 240.0], [630.0, 470.0], [320.0, 2.0], [700.0, 240.0]):
+        pts = np.asarray(centre) + rng.normal(0, 15, (12, 2))
+        out = np.concatenate([pts, np.tile([4.0, 0.0], (12, 1))], 1)
+        got = residual_region(out, 480, 640, 24, 4, 3.0)
+        keep = clustered(out, 24, 4, 3.0)
+        ref = np.zeros((480, 640), np.uint8)
+        for u, v in np.rint(out[keep, :2]).astype(int):
+            cv2.circle(ref, (int(u), int(v)), 24, 1, -1)
+        ref = cv2.morphologyEx(ref, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (49, 49)))
+        assert np.array_equal(got, ref.astype(bool)), centre
