@@ -46,9 +46,12 @@ def tiny_seq(tmp_path_factory):
 
 
 def _cfg():
+    # 30 iterations a keyframe whatever the machine's speed: the cpu profile's share cap (2.5 s
+    # of mapper CPU per second of input, 83 ms a keyframe at 30 Hz) would make the map, and the
+    # PSNR asserted below, depend on how fast this machine runs (21.1 dB in a full CI run).
     return load_config("cpu", ["mapper.resolution_scale=1.0", "mapper.budget.iterations=30",
                                "mapper.budget.time_s=60.0", "mapper.budget.min_iterations=5",
-                               "mapper.budget.final_time_s=0"])
+                               "mapper.budget.share_s_per_s=0", "mapper.budget.final_time_s=0"])
 
 
 def test_bench_then_render_and_eval(tiny_seq, tmp_path):
