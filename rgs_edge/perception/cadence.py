@@ -149,7 +149,7 @@ class MaskScheduler:
         if cls is not None:
             # Only what a frame's mask shows is trimmed: detections are kept (and propagated)
             # whole, their spill a margin for the propagation's own error.
-            cls = self._trimmed(cls, frame.depth_m)
+            cls = Mask(cls.frame_id, self._trimmed(cls.dynamic, frame.depth_m), cls.detections, cls.source)
         t2 = time.perf_counter_ns()
         motion = None
         if self.cfg.combine != "class":
@@ -157,7 +157,7 @@ class MaskScheduler:
                 motion = self._sane_motion(frame, self._motion(frame, poses, K, detected is not None), cls)
             if motion is not None:
                 # The check's grid and its growth to surfaces spill past a moving object's outline too.
-                motion = self._trimmed(Mask(frame.frame_id, motion), frame.depth_m).dynamic
+                motion = self._trimmed(motion, frame.depth_m)
         residual = None
         if self.cfg.residual.enabled:
             with span("perception.residual"):
@@ -242,14 +242,13 @@ class MaskScheduler:
                 self._error_logged = True
             return None
 
-    def _trimmed(self, mask: Mask, depth_m: np.ndarray) -> Mask:
-        """`mask` without the background past its outline (perception.trim; masks.trim_behind)."""
+    def _trimmed(self, dynamic: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """(H,W) bool without the background past its outline (perception.trim; masks.trim_behind)."""
         tc = self.cfg.trim
         if tc.behind_m <= 0:
-            return mask
+            return dynamic
         with span("perception.trim"):
-            dyn = trim_behind(mask.dynamic, depth_m, tc.band_px, tc.inner_px, tc.behind_m, tc.step)
-        return Mask(mask.frame_id, dyn, mask.detections, mask.source)
+            return trim_behind(dynamic, depth_m, tc.band_px, tc.inner_px, tc.behind_m, tc.step)
 
     def _keep(self, frame: Frame, mask: Mask) -> None:
         gray = gray_s = None

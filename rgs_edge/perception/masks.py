@@ -127,18 +127,12 @@ def _erode_in_frame(m: np.ndarray, k: np.ndarray, origin: tuple[int, int], grid_
     ch, cw = m.shape
     r = k.shape[0] // 2
     # pad by r: with 1 (mask) where the pad lies beyond the image, 0 where inside it
-    top, bottom = (1 if y0 == 0 else 0), (1 if y0 + ch >= gh else 0)
-    left, right = (1 if x0 == 0 else 0), (1 if x0 + cw >= gw else 0)
     p = np.zeros((ch + 2 * r, cw + 2 * r), np.uint8)
     p[r:r + ch, r:r + cw] = m
-    if top:
-        p[:r] = 1
-    if bottom:
-        p[r + ch:] = 1
-    if left:
-        p[:, :r] = 1
-    if right:
-        p[:, r + cw:] = 1
+    p[:r] |= y0 == 0
+    p[r + ch:] |= y0 + ch >= gh
+    p[:, :r] |= x0 == 0
+    p[:, r + cw:] |= x0 + cw >= gw
     return cv2.erode(p, k)[r:r + ch, r:r + cw].view(bool)
 
 
@@ -154,13 +148,11 @@ def remove_small(mask: np.ndarray, min_area_px: int) -> np.ndarray:
 
 
 def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dilate_px: int,
-               class_name: str, class_id: int = 0, grow=None) -> tuple[np.ndarray, tuple[Detection, ...]]:
+               class_name: str, class_id: int = 0) -> tuple[np.ndarray, tuple[Detection, ...]]:
     """remove_small, dilate and one Detection per kept blob from a single labelling:
     -> (mask (H,W) bool without blobs under min_area_px, dilated by dilate_px; one Detection per
     kept 8-connected blob, its box grown by dilate_px and clipped to the image, score = mean prob
-    over the blob). Blobs that only the dilation joins stay separate detections.
-    grow: (mask, px) -> mask, the dilation (default `dilate`; e.g. dilate_not_behind bound to
-    the frame's depth)."""
+    over the blob). Blobs that only the dilation joins stay separate detections."""
     check_array("blobs_kept mask", mask, (None, None), np.bool_)
     if not mask.any():
         return mask.copy(), ()
@@ -182,7 +174,7 @@ def blobs_kept(mask: np.ndarray, prob: np.ndarray | None, min_area_px: int, dila
         score = float(prob[y:y + bh, x:x + bw][inside].mean()) if prob is not None else 1.0
         box = (float(max(0, x - d)), float(max(0, y - d)), float(min(w, x + bw + d)), float(min(h, y + bh + d)))
         dets.append(Detection(class_id, class_name, score, box))
-    return (grow or dilate)(kept, d), tuple(dets)
+    return dilate(kept, d), tuple(dets)
 
 
 def depth_parts(mask: np.ndarray, depth_m: np.ndarray, rel_jump: float = 0.05) -> tuple[np.ndarray, int]:
