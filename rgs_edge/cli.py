@@ -191,6 +191,12 @@ def cmd_bench(args) -> int:
         kw["against"] = args.against
     if args.what == "pipeline" and args.runs:
         kw["runs"] = tuple(k.strip() for k in args.runs.split(",") if k.strip())
+    if args.repeat is not None:
+        if args.what != "pipeline":
+            from rgs_edge.errors import BenchError
+
+            raise BenchError(f"bench {args.what}: --repeat is an option of bench pipeline only")
+        kw["repeat"] = args.repeat
     res = getattr(mod, f"bench_{args.what}")(cfg, out, source=args.source, gen=gen, **kw)
     print(getattr(mod, f"format_{args.what}")(res))
     return 0
@@ -334,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "every sequence, scored alike (e.g. the commit before a change)")
     s.add_argument("--runs", default=None,
                    help="bench pipeline: which runs, comma-separated among off,on,realtime (default all)")
+    s.add_argument("--repeat", type=int, default=None,
+                   help="bench pipeline: the whole bench N times in a row, each repeat's figures and "
+                        "their median (a shared machine's timings move between minutes)")
     s.set_defaults(func=cmd_bench)
 
     s = sub.add_parser("models", help="list/verify models against models/manifest.yaml")

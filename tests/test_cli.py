@@ -247,6 +247,18 @@ def test_bench_with_a_source_it_cannot_score_is_exit_2(tmp_path, capsys):
     assert rc == 2 and "tum:DIR or bonn:DIR" in capsys.readouterr().err
 
 
+def test_bench_repeat_is_passed_to_bench_pipeline_and_refused_elsewhere(tmp_path, monkeypatch, capsys):
+    import rgs_edge.eval.bench.pipeline as bp
+
+    seen = {}
+    monkeypatch.setattr(bp, "bench_pipeline", lambda cfg, out, source=None, gen=None, **kw: seen.update(kw))
+    monkeypatch.setattr(bp, "format_pipeline", lambda res: "ok")
+    assert main(["bench", "pipeline", "--repeat", "3", "--runs", "off", "--out", str(tmp_path)]) == 0
+    assert seen["repeat"] == 3 and seen["runs"] == ("off",)
+    rc = main(["bench", "tracker", "--repeat", "2", "--out", str(tmp_path)])
+    assert rc == 2 and "--repeat is an option of bench pipeline only" in capsys.readouterr().err
+
+
 def test_bench_against_is_bench_trackers_option_only(tmp_path, capsys):
     rc = main(["bench", "pipeline", "--against", "HEAD", "--out", str(tmp_path)])
     assert rc == 2 and "--against is an option of bench tracker only" in capsys.readouterr().err

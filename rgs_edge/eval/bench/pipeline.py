@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from rgs_edge.core.spans import thread_cpu_ns
-from rgs_edge.errors import ConfigError, EndOfStream
+from rgs_edge.errors import BenchError, ConfigError, EndOfStream
+from rgs_edge.eval.bench.pipeline_repeats import PipelineRepeats, format_repeats
 from rgs_edge.eval.sequences import Generated, run_spec
 from rgs_edge.io.atomic import atomic_write_json
 
@@ -233,13 +234,23 @@ def tracker_alone(cfg, source_spec: str, masks_dir: Path, frames: int) -> Tracke
 
 
 def bench_pipeline(cfg, out: Path, source: str | None = None, gen: Generated = DEFAULT,
-                   seq_root: Path | None = None, runs: tuple[str, ...] = RUN_KINDS) -> PipelineBenchResult:
+                   seq_root: Path | None = None, runs: tuple[str, ...] = RUN_KINDS,
+                   repeat: int = 1) -> PipelineBenchResult | PipelineRepeats:
     """The bench on `source` (any run spec) or the generated `gen`, gen.frames frames at most;
-    writes OUT/bench_pipeline.json."""
+    writes OUT/bench_pipeline.json. repeat > 1: the whole bench that many times in a row (repeat
+    i's runs in OUT/rep<i>/), one JSON with every repeat and the medians (pipeline_repeats.py)."""
+    if repeat < 1:
+        raise BenchError(f"bench pipeline: --repeat must be >= 1, got {repeat}")
     out = Path(out)
     seq_root = out / "seq" if seq_root is None else Path(seq_root)
     spec = run_spec(source, gen, seq_root)
-    res = pipeline_figures(cfg, spec, out, gen.frames, runs)
+    if repeat == 1:
+        res = pipeline_figures(cfg, spec, out, gen.frames, runs)
+    else:
+        res = PipelineRepeats()
+        for i in range(repeat):
+            log.info("bench pipeline: repeat %d of %d", i + 1, repeat)
+            res.results.append(pipeline_figures(cfg, spec, out / f"rep{i + 1}", gen.frames, runs))
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "bench_pipeline.json", res.to_dict(), indent=1)
     return res
@@ -273,7 +284,9 @@ def _f(v, fmt: str = ".2f") -> str:
     return "-" if v is None else format(v, fmt)
 
 
-def format_pipeline(res: PipelineBenchResult) -> str:
+def format_pipeline(res: PipelineBenchResult | PipelineRepeats) -> str:
+    if isinstance(res, PipelineRepeats):
+        return format_repeats(res)
     dec = res.decode_fps
     lines = [f"bench pipeline on {res.source} ({res.frames} frames)",
              f"decode only, one thread: {_f(res.decode_before.fps, '.1f')} frames/s before, "

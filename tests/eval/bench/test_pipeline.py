@@ -48,6 +48,39 @@ def test_realtime_run_says_where_latency_accumulates_and_counts_drops(seq, tmp_p
     assert "where end-to-end latency accumulates" in text and f"frames dropped ({rt.dropped} of 12" in text
 
 
+def test_repeats_run_the_whole_bench_again_and_print_each_and_the_median(seq, tmp_path):
+    import json
+
+    import numpy as np
+
+    from rgs_edge.errors import BenchError
+    from rgs_edge.eval.bench.pipeline_repeats import median_figures, tracker_ratio
+
+    cfg = load_config("cpu", ["profiling.plots=false", "perception.detector=none",
+                              "perception.combine=class"])
+    rep = bench_pipeline(cfg, tmp_path, source=f"tum:{seq}", gen=Generated("people", 12, 3), runs=("off",),
+                         repeat=2)
+    assert len(rep.results) == 2
+    for i, res in enumerate(rep.results, 1):
+        # each repeat is a whole bench: its own decode floor, run and tracker alone
+        assert res.decode_before.frames == res.decode_after.frames == 12
+        assert res.run("off").frames == 12 and res.tracker_alone.frames == 12
+        assert (tmp_path / f"rep{i}" / "off" / "trajectory.txt").is_file()
+    fps = [r.run("off").fps for r in rep.results]
+    med = median_figures(rep.results, "off")
+    assert med["fps"] == pytest.approx(float(np.median(fps)))
+    ratios = [r.run("off").fps / r.decode_fps for r in rep.results]
+    assert med["/decode"] == pytest.approx(float(np.median(ratios)))
+    assert all(tracker_ratio(r) > 0 for r in rep.results)
+    text = format_pipeline(rep)
+    assert "2 repeats" in text and "median" in text and "range" in text
+    assert f"{min(fps):.2f}-{max(fps):.2f}" in text
+    saved = json.loads((tmp_path / "bench_pipeline.json").read_text())
+    assert len(saved["repeats"]) == 2 and saved["median"]["off"]["fps"] == pytest.approx(med["fps"])
+    with pytest.raises(BenchError, match="repeat"):
+        bench_pipeline(cfg, tmp_path / "none", source=f"tum:{seq}", gen=Generated("people", 12, 3), repeat=0)
+
+
 def test_run_kinds_set_what_they_say():
     cfg = load_config("cpu")
     rt = run_config(cfg, "realtime")
