@@ -93,7 +93,9 @@ def format_repeats(rep: PipelineRepeats) -> str:
         for (h, f), w in zip(RUN_FIGURES, widths):
             v = [fig[h] for fig, _ in rows if fig[h] is not None]
             rng.append(f"{(format(min(v), f) + '-' + format(max(v), f)) if v else '-':>{w}s}")
-        lines.append(f"{'':{len(kind) + 2}s} {'range':>8s} {'':10s} " + " ".join(rng))
+        dec = [r.decode_fps for r in res]
+        lines.append(f"{'':{len(kind) + 2}s} {'range':>8s} {format(min(dec), '.1f') + '-' + format(max(dec), '.1f'):>10s} "
+                     + " ".join(rng))
         lines.append("")
     return "\n".join(lines)
 
