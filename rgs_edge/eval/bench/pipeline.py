@@ -11,6 +11,8 @@ In one run, on one sequence (`--source`, `--frames`, `--set source.synth_seed=S`
   the named parts inside perception and tracking (core.spans: CPU ms per frame);
 * the tracker alone: the same tracker config fed the masks the "off" run used (saved by it),
   on this thread with no other stage running: its p50 against the tracker's p50 in that run.
+* perception alone: the same mask scheduler fed the "off" run's poses and keyframe requests
+  on this thread (perception_alone.py): its CPU per frame against the stage's in that run.
 
 Wall-clock figures depend on what else runs on the machine; thread CPU times much less: both are
 printed. Nothing here asserts.
@@ -29,6 +31,7 @@ import numpy as np
 
 from rgs_edge.core.spans import thread_cpu_ns
 from rgs_edge.errors import BenchError, ConfigError, EndOfStream
+from rgs_edge.eval.bench.perception_alone import PerceptionAlone, perception_alone
 from rgs_edge.eval.bench.pipeline_repeats import PipelineRepeats, format_repeats
 from rgs_edge.eval.sequences import Generated, run_spec
 from rgs_edge.io.atomic import atomic_write_json
@@ -92,6 +95,7 @@ class PipelineBenchResult:
     decode_after: DecodeResult | None = None
     runs: list[PipelineRun] = field(default_factory=list)
     tracker_alone: TrackerAlone | None = None
+    perception_alone: PerceptionAlone | None = None
 
     @property
     def decode_fps(self) -> float:
@@ -276,6 +280,7 @@ def pipeline_figures(cfg, source_spec: str, out: Path, frames: int,
     if off is not None:
         res.tracker_alone = tracker_alone(run_config(cfg, "off"), source_spec, Path(off.out_dir) / "masks",
                                           frames)
+        res.perception_alone = perception_alone(run_config(cfg, "off"), source_spec, Path(off.out_dir), frames)
     res.decode_after = decode_only(cfg, source_spec, frames)
     return res
 
@@ -331,4 +336,11 @@ def format_pipeline(res: PipelineBenchResult | PipelineRepeats) -> str:
                   f"p50 {ta.p50_ms:.2f} ms, CPU {ta.cpu_ms_per_frame:.2f} ms/frame; in the pipeline: "
                   f"p50 {_f(p50_pipe)} ms, CPU {_f(off.stage_cpu_ms.get('tracker'))} ms/frame; "
                   f"pipeline/alone p50 {_f(ratio, '.2f')}x"]
+    pa = res.perception_alone
+    if pa is not None and off is not None and pa.frames:
+        cpu_pipe = off.stage_cpu_ms.get("perception")
+        lines += [f"perception alone (same config, the poses and keyframes of run 'off', {pa.frames} frames, "
+                  f"without the tracker-residual regions): CPU {pa.cpu_ms_per_frame:.2f} ms/frame, p50 "
+                  f"{pa.p50_ms:.2f} ms; in the pipeline: CPU {_f(cpu_pipe)} ms/frame; pipeline/alone CPU "
+                  f"{_f(cpu_pipe / pa.cpu_ms_per_frame if cpu_pipe and pa.cpu_ms_per_frame else None, '.2f')}x"]
     return "\n".join(lines)

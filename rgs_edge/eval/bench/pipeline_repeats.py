@@ -27,7 +27,8 @@ class PipelineRepeats:
     def to_dict(self) -> dict:
         return {"repeats": [r.to_dict() for r in self.results],
                 "median": {kind: median_figures(self.results, kind) for kind in run_kinds(self.results)},
-                "tracker_ratio_median": _median([tracker_ratio(r) for r in self.results])}
+                "tracker_ratio_median": _median([tracker_ratio(r) for r in self.results]),
+                "perception_ratio_median": _median([perception_ratio(r) for r in self.results])}
 
 
 def run_kinds(results: list) -> list[str]:
@@ -51,6 +52,13 @@ def tracker_ratio(res) -> float | None:
     off, ta = res.run("off"), res.tracker_alone
     p50 = off.stage_p50_ms.get("tracker") if off is not None else None
     return p50 / ta.p50_ms if p50 and ta is not None and ta.p50_ms else None
+
+
+def perception_ratio(res) -> float | None:
+    """Perception's thread CPU per frame in run 'off' over the same work alone, in one repeat."""
+    off, pa = res.run("off"), res.perception_alone
+    cpu = off.stage_cpu_ms.get("perception") if off is not None else None
+    return cpu / pa.cpu_ms_per_frame if cpu and pa is not None and pa.cpu_ms_per_frame else None
 
 
 def _median(values: list[float | None]) -> float | None:
@@ -77,18 +85,20 @@ def format_repeats(rep: PipelineRepeats) -> str:
              "each repeat's ratios against its own decode floor and tracker alone", ""]
     for kind in run_kinds(res):
         lines.append(f"[{kind}] {'repeat':>8s} {'decode fps':>10s} " + " ".join(f"{h:>{w}s}" for h, w in zip(heads, widths))
-                     + (f" {'trk/alone':>9s}" if kind == "off" else ""))
+                     + (f" {'trk/alone':>9s} {'perc/alone':>10s}" if kind == "off" else ""))
         rows = []
         for i, r in enumerate(res):
             fig = run_figures(r, kind)
             rows.append((fig, tracker_ratio(r)))
             lines.append(f"{'':{len(kind) + 2}s} {i + 1:>8d} {r.decode_fps:10.1f} "
                          + " ".join(_cell(fig[h], f, w) for (h, f), w in zip(RUN_FIGURES, widths))
-                         + (" " + _cell(tracker_ratio(r), ".2f", 9) if kind == "off" else ""))
+                         + (" " + _cell(tracker_ratio(r), ".2f", 9) + " " + _cell(perception_ratio(r), ".2f", 10)
+                            if kind == "off" else ""))
         med = median_figures(res, kind)
         lines.append(f"{'':{len(kind) + 2}s} {'median':>8s} {_median([r.decode_fps for r in res]):10.1f} "
                      + " ".join(_cell(med[h], f, w) for (h, f), w in zip(RUN_FIGURES, widths))
-                     + (" " + _cell(_median([t for _, t in rows]), ".2f", 9) if kind == "off" else ""))
+                     + (" " + _cell(_median([t for _, t in rows]), ".2f", 9) + " "
+                        + _cell(_median([perception_ratio(r) for r in res]), ".2f", 10) if kind == "off" else ""))
         rng = []
         for (h, f), w in zip(RUN_FIGURES, widths):
             v = [fig[h] for fig, _ in rows if fig[h] is not None]

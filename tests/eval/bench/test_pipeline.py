@@ -35,6 +35,30 @@ def test_one_run_measures_decode_pipeline_and_tracker_alone(seq, tmp_path):
     assert (tmp_path / "bench_pipeline.json").is_file()
 
 
+def test_perception_alone_does_the_runs_work_again(seq, tmp_path):
+    """Fed the run's poses and keyframes, the scheduler alone makes the masks the run made (its
+    CPU per frame then compares like with like)."""
+    from rgs_edge.eval.bench.perception_alone import perception_alone
+    from rgs_edge.io.masks import read_mask_png
+
+    cfg = load_config("cpu", ["profiling.plots=false", "perception.residual.enabled=false"])
+    res = bench_pipeline(cfg, tmp_path, source=f"tum:{seq}", gen=Generated("people", 12, 3), runs=("off",))
+    pa = res.perception_alone
+    assert pa.frames == 12 and pa.cpu_ms_per_frame > 0 and pa.p50_ms > 0
+    assert "perception alone" in format_pipeline(res)
+    off_dir = tmp_path / "off"
+    differ, masked = [], []
+
+    def compare(frame, mask):
+        saved = read_mask_png(off_dir / "masks" / f"{frame.name}.png")
+        differ.append(int((saved != mask.dynamic).sum()))
+        masked.append(int(saved.sum()))
+
+    run_cfg = run_config(cfg, "off")
+    assert perception_alone(run_cfg, f"tum:{seq}", off_dir, 12, on_mask=compare).frames == 12
+    assert min(masked) > 0 and differ == [0] * 12  # the same masks, pixel for pixel
+
+
 def test_realtime_run_says_where_latency_accumulates_and_counts_drops(seq, tmp_path):
     cfg = load_config("cpu", ["profiling.plots=false", "perception.detector=none",
                               "perception.combine=class"])
