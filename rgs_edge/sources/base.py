@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Protocol, runtime_checkable
 
 from rgs_edge.core.types import Frame, Intrinsics
+from rgs_edge.errors import EndOfStream
 
 
 @runtime_checkable
@@ -39,3 +40,18 @@ class Source(Protocol):
     def read(self, timeout_s: float | None = None) -> Frame | None: ...
 
     def close(self) -> None: ...
+
+
+def frames_of(source: Source, limit: int) -> Iterator[Frame]:
+    """The frames of an open source in order, at most `limit`, until its end (EndOfStream);
+    timeouts (None) are skipped. For benchmarks and tools that read a sequence on their own
+    thread; the source stage has its own loop (pacing, drops, stop requests)."""
+    n = 0
+    while n < limit:
+        try:
+            frame = source.read()
+        except EndOfStream:
+            return
+        if frame is not None:
+            n += 1
+            yield frame

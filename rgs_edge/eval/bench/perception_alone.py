@@ -20,7 +20,7 @@ import numpy as np
 
 from rgs_edge.core.spans import thread_cpu_ns
 from rgs_edge.core.types import Frame, Mask, Pose
-from rgs_edge.errors import EndOfStream
+from rgs_edge.sources.base import frames_of
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,13 +58,7 @@ def perception_alone(cfg, source_spec: str, run_dir: Path, frames: int,
     wall, cpu = [], 0
     try:
         sched.warmup()
-        while len(wall) < frames:
-            try:
-                frame = src.read()
-            except EndOfStream:
-                break
-            if frame is None:
-                continue
+        for frame in frames_of(src, frames):
             seen.append((frame.frame_id, frame.t_sensor_s))
             # the tracker's reports up to the frame the mask waits for (frame_id - lag; live,
             # lag 0, the previous frame's at best)

@@ -30,10 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from rgs_edge.core.spans import thread_cpu_ns
-from rgs_edge.errors import BenchError, ConfigError, EndOfStream
+from rgs_edge.errors import BenchError, ConfigError
 from rgs_edge.eval.bench.perception_alone import PerceptionAlone, perception_alone
 from rgs_edge.eval.bench.pipeline_repeats import PipelineRepeats, format_repeats
 from rgs_edge.eval.sequences import Generated, run_spec
+from rgs_edge.sources.base import frames_of
 from rgs_edge.io.atomic import atomic_write_json
 
 log = logging.getLogger(__name__)
@@ -125,12 +126,8 @@ def decode_only(cfg, source_spec: str, frames: int) -> DecodeResult:
     n = 0
     t0, c0 = time.perf_counter_ns(), thread_cpu_ns()
     try:
-        while n < frames:
-            try:
-                if src.read() is not None:
-                    n += 1
-            except EndOfStream:
-                break
+        for _ in frames_of(src, frames):
+            n += 1
     finally:
         src.close()
     return DecodeResult(n, (time.perf_counter_ns() - t0) * 1e-9, (thread_cpu_ns() - c0) * 1e-9)
@@ -215,13 +212,7 @@ def tracker_alone(cfg, source_spec: str, masks_dir: Path, frames: int) -> Tracke
     tracker = None
     wall, cpu = [], 0
     try:
-        while len(wall) < frames:
-            try:
-                frame = src.read()
-            except EndOfStream:
-                break
-            if frame is None:
-                continue
+        for frame in frames_of(src, frames):
             mask = masks.get(frame)
             if tracker is None:
                 tracker = OrbTracker(cfg.tracker, frame.intrinsics)
