@@ -34,7 +34,7 @@ def depth_residual(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: 
     with np.errstate(invalid="ignore"):  # NaN (no depth) compares False: not ok
         ok = (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
     # Nearest valid reference surface around each pixel: invalid (0) never wins the min.
-    ref = np.where(depth_ref_m > 0, depth_ref_m, np.inf).astype(np.float32)
+    ref = np.where(depth_ref_m > 0, depth_ref_m, np.float32(np.inf)).astype(np.float32, copy=False)
     ref_near = cv2.erode(ref, np.ones((3, 3), np.uint8))
     zr = ref_near.ravel().take(np.where(ok, vi * w + ui, 0).astype(np.intp))
     ok &= np.isfinite(zr)
@@ -44,8 +44,8 @@ def depth_residual(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: 
 def moving_pixels(residual_m: np.ndarray, depth_cur_m: np.ndarray, thr_m: float) -> np.ndarray:
     """Residual above thr_m * max(1, z/1m) (depth noise grows with range) -> (H,W) bool."""
     thr = thr_m * np.maximum(1.0, depth_cur_m)
-    with np.errstate(invalid="ignore"):
-        return np.nan_to_num(residual_m, nan=-np.inf) > thr
+    with np.errstate(invalid="ignore"):  # NaN (undecidable) compares False: not moving
+        return residual_m > thr
 
 
 def regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int]:
@@ -53,12 +53,11 @@ def regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int]:
     check_array("regions mask", mask, (None, None), np.bool_)
     m = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     n, lab, stats = components(m.view(bool))
-    keep = np.zeros(n, np.int32)
-    k = 0
-    for i in range(1, n):
-        if stats[i, cv2.CC_STAT_AREA] >= min_region_px:
-            k += 1
-            keep[i] = k
+    big = stats[:, cv2.CC_STAT_AREA] >= min_region_px
+    big[0] = False
+    keep = np.zeros(n, np.int32)  # the kept regions renumbered 1..k in label order
+    k = int(np.count_nonzero(big))
+    keep[big] = np.arange(1, k + 1, dtype=np.int32)
     return keep.take(lab), k
 
 
@@ -112,7 +111,7 @@ def grow_to_surfaces(seeds: np.ndarray, labels: np.ndarray, min_fraction: float,
     max_area_fraction of the image excepted (the floor, a wall)."""
     n = int(labels.max()) + 1
     size = np.bincount(labels.ravel(), minlength=n)
-    hit = np.bincount(labels.ravel(), weights=seeds.ravel().astype(np.float64), minlength=n)
+    hit = np.bincount(labels[seeds], minlength=n)  # seeded pixels per segment
     take = (hit >= min_fraction * np.maximum(size, 1)) & (size <= max_area_fraction * labels.size) & (hit > 0)
     take[0] = False
     out = seeds | take[labels]

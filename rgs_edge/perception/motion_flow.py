@@ -85,7 +85,15 @@ def forward_backward_error(flow_fwd: np.ndarray, flow_bwd: np.ndarray) -> np.nda
     back = cv2.remap(flow_bwd, xx + flow_fwd[..., 0], yy + flow_fwd[..., 1], cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_CONSTANT, borderValue=(np.nan, np.nan))
     s = flow_fwd + back
-    return np.hypot(s[..., 0], s[..., 1]).astype(np.float32)
+    return _norm(s[..., 0], s[..., 1]).astype(np.float32, copy=False)
+
+
+def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """sqrt(x^2 + y^2) elementwise (NaN stays NaN). Not np.hypot: its overflow-safe scaling costs
+    several times as much, and flow components are a few hundred px at most."""
+    out = np.multiply(x, x)
+    out += y * y
+    return np.sqrt(out, out=out)
 
 
 def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np.ndarray,
@@ -112,11 +120,11 @@ def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np
     if fb_max_px > 0:
         with np.errstate(invalid="ignore"):
             ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= fb_max_px
-    mag = np.hypot(rx, ry)
+    mag = _norm(rx, ry)
     if debias:
         small = ok & (mag < DEBIAS_MAX_PX)  # NaN compares False
         if np.count_nonzero(small) > 100:
-            mag = np.hypot(rx - np.median(rx[small]), ry - np.median(ry[small]))
+            mag = _norm(rx - np.median(rx[small]), ry - np.median(ry[small]))
     mag = mag.astype(np.float32)
     mag[~ok] = np.nan
     return mag
@@ -130,8 +138,8 @@ def flow_moving(residual_px: np.ndarray, thr_px: float, window_px: int = 9,
     face; the vote fills it in, and a lone outlier (an occlusion edge pixel) does not pass."""
     check_array("flow residual_px", residual_px, (None, None), np.float32)
     decided = np.isfinite(residual_px).astype(np.float32)
-    with np.errstate(invalid="ignore"):
-        above = (np.nan_to_num(residual_px, nan=0.0) > thr_px).astype(np.float32)
+    with np.errstate(invalid="ignore"):  # NaN (undecided) compares False: no vote above
+        above = (residual_px > thr_px).astype(np.float32)
     k = (int(window_px), int(window_px))
     n_dec = cv2.boxFilter(decided, -1, k, normalize=True, borderType=cv2.BORDER_CONSTANT)
     n_above = cv2.boxFilter(above, -1, k, normalize=True, borderType=cv2.BORDER_CONSTANT)
