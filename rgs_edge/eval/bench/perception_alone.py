@@ -12,6 +12,7 @@ and preemptions cost perception: the same code, the same work.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,7 +55,7 @@ def perception_alone(cfg, source_spec: str, run_dir: Path, frames: int,
     lag = cfg.perception.schedule.pose_lag_frames
     src = open_source(source_spec, cfg)
     src.open()
-    seen: list = []  # (frame_id, t_sensor_s) in reading order
+    seen: deque = deque()  # (frame_id, t_sensor_s) read, not yet reported, in reading order
     wall, cpu = [], 0
     try:
         sched.warmup()
@@ -63,7 +64,7 @@ def perception_alone(cfg, source_spec: str, run_dir: Path, frames: int,
             # the tracker's reports up to the frame the mask waits for (frame_id - lag; live,
             # lag 0, the previous frame's at best)
             while seen and seen[0][0] <= frame.frame_id - max(lag, 1):
-                fid, t = seen.pop(0)
+                fid, t = seen.popleft()
                 key = round(float(t), 6)
                 sched.feedback.note_tracked(fid, poses.get(key), key in keyframes)
             t0, c0 = time.perf_counter_ns(), thread_cpu_ns()

@@ -32,10 +32,10 @@ import numpy as np
 from rgs_edge.core.spans import thread_cpu_ns
 from rgs_edge.errors import BenchError, ConfigError
 from rgs_edge.eval.bench.perception_alone import PerceptionAlone, perception_alone
-from rgs_edge.eval.bench.pipeline_repeats import PipelineRepeats, format_repeats
+from rgs_edge.eval.bench.pipeline_repeats import PipelineRepeats, format_repeats, perception_ratio, tracker_ratio
 from rgs_edge.eval.sequences import Generated, run_spec
-from rgs_edge.sources.base import frames_of
 from rgs_edge.io.atomic import atomic_write_json
+from rgs_edge.sources.base import frames_of
 
 log = logging.getLogger(__name__)
 
@@ -322,16 +322,14 @@ def format_pipeline(res: PipelineBenchResult | PipelineRepeats) -> str:
     ta, off = res.tracker_alone, res.run("off")
     if ta is not None and off is not None:
         p50_pipe = off.stage_p50_ms.get("tracker")
-        ratio = p50_pipe / ta.p50_ms if p50_pipe and ta.p50_ms else None
         lines += ["", f"tracker alone (same config, the masks of run 'off', {ta.frames} frames): "
                   f"p50 {ta.p50_ms:.2f} ms, CPU {ta.cpu_ms_per_frame:.2f} ms/frame; in the pipeline: "
                   f"p50 {_f(p50_pipe)} ms, CPU {_f(off.stage_cpu_ms.get('tracker'))} ms/frame; "
-                  f"pipeline/alone p50 {_f(ratio, '.2f')}x"]
+                  f"pipeline/alone p50 {_f(tracker_ratio(res), '.2f')}x"]
     pa = res.perception_alone
     if pa is not None and off is not None and pa.frames:
-        cpu_pipe = off.stage_cpu_ms.get("perception")
         lines += [f"perception alone (same config, the poses and keyframes of run 'off', {pa.frames} frames, "
                   f"without the tracker-residual regions): CPU {pa.cpu_ms_per_frame:.2f} ms/frame, p50 "
-                  f"{pa.p50_ms:.2f} ms; in the pipeline: CPU {_f(cpu_pipe)} ms/frame; pipeline/alone CPU "
-                  f"{_f(cpu_pipe / pa.cpu_ms_per_frame if cpu_pipe and pa.cpu_ms_per_frame else None, '.2f')}x"]
+                  f"{pa.p50_ms:.2f} ms; in the pipeline: CPU {_f(off.stage_cpu_ms.get('perception'))} ms/frame; "
+                  f"pipeline/alone CPU {_f(perception_ratio(res), '.2f')}x"]
     return "\n".join(lines)

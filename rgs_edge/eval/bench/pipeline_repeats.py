@@ -72,8 +72,8 @@ def median_figures(results: list, kind: str) -> dict[str, float | None]:
     return {label: _median([p[label] for p in per]) for label, _ in RUN_FIGURES}
 
 
-def _cell(v: float | None, fmt: str, width: int) -> str:
-    return f"{'-' if v is None else format(v, fmt):>{width}s}"
+def _cell(v: float | None, fmt: str) -> str:
+    return "-" if v is None else format(v, fmt)
 
 
 def format_repeats(rep: PipelineRepeats) -> str:
@@ -81,31 +81,33 @@ def format_repeats(rep: PipelineRepeats) -> str:
     res = rep.results
     heads = [label for label, _ in RUN_FIGURES]
     widths = [max(len(h), 8) for h in heads]
+    dec = [r.decode_fps for r in res]
     lines = [f"bench pipeline, {len(res)} repeats in a row on {res[0].source} ({res[0].frames} frames): "
              "each repeat's ratios against its own decode floor and tracker alone", ""]
     for kind in run_kinds(res):
-        lines.append(f"[{kind}] {'repeat':>8s} {'decode fps':>10s} " + " ".join(f"{h:>{w}s}" for h, w in zip(heads, widths))
-                     + (f" {'trk/alone':>9s} {'perc/alone':>10s}" if kind == "off" else ""))
-        rows = []
-        for i, r in enumerate(res):
-            fig = run_figures(r, kind)
-            rows.append((fig, tracker_ratio(r)))
-            lines.append(f"{'':{len(kind) + 2}s} {i + 1:>8d} {r.decode_fps:10.1f} "
-                         + " ".join(_cell(fig[h], f, w) for (h, f), w in zip(RUN_FIGURES, widths))
-                         + (" " + _cell(tracker_ratio(r), ".2f", 9) + " " + _cell(perception_ratio(r), ".2f", 10)
-                            if kind == "off" else ""))
-        med = median_figures(res, kind)
-        lines.append(f"{'':{len(kind) + 2}s} {'median':>8s} {_median([r.decode_fps for r in res]):10.1f} "
-                     + " ".join(_cell(med[h], f, w) for (h, f), w in zip(RUN_FIGURES, widths))
-                     + (" " + _cell(_median([t for _, t in rows]), ".2f", 9) + " "
-                        + _cell(_median([perception_ratio(r) for r in res]), ".2f", 10) if kind == "off" else ""))
-        rng = []
-        for (h, f), w in zip(RUN_FIGURES, widths):
-            v = [fig[h] for fig, _ in rows if fig[h] is not None]
-            rng.append(f"{(format(min(v), f) + '-' + format(max(v), f)) if v else '-':>{w}s}")
-        dec = [r.decode_fps for r in res]
-        lines.append(f"{'':{len(kind) + 2}s} {'range':>8s} {format(min(dec), '.1f') + '-' + format(max(dec), '.1f'):>10s} "
-                     + " ".join(rng))
+        off = kind == "off"  # the alone ratios belong to run 'off'
+        figs = [run_figures(r, kind) for r in res]
+        ratios = [(tracker_ratio(r), perception_ratio(r)) for r in res] if off else []
+        indent = " " * len(f"[{kind}] ")
+
+        def row(name: str, decode: str, cells: list[str], alone: tuple = ()) -> str:
+            tail = "".join(f" {a:>{w}s}" for a, w in zip(alone, (9, 10)))
+            return f"{name:>8s} {decode:>10s} " + " ".join(f"{c:>{w}s}" for c, w in zip(cells, widths)) + tail
+
+        def cells(fig: dict) -> list[str]:
+            return [_cell(fig[h], f) for h, f in RUN_FIGURES]
+
+        lines.append(f"[{kind}] " + row("repeat", "decode fps", heads, ("trk/alone", "perc/alone") if off else ()))
+        for i, fig in enumerate(figs):
+            alone = tuple(_cell(v, ".2f") for v in ratios[i]) if off else ()
+            lines.append(indent + row(str(i + 1), f"{dec[i]:.1f}", cells(fig), alone))
+        med = {h: _median([fig[h] for fig in figs]) for h in heads}
+        alone = tuple(_cell(_median([r[j] for r in ratios]), ".2f") for j in (0, 1)) if off else ()
+        lines.append(indent + row("median", f"{_median(dec):.1f}", cells(med), alone))
+        spans = []
+        for h, f in RUN_FIGURES:
+            v = [fig[h] for fig in figs if fig[h] is not None]
+            spans.append(f"{format(min(v), f)}-{format(max(v), f)}" if v else "-")
+        lines.append(indent + row("range", f"{min(dec):.1f}-{max(dec):.1f}", spans))
         lines.append("")
     return "\n".join(lines)
-
