@@ -24,6 +24,7 @@ import numpy as np
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.core.types import Mask
 from rgs_edge.errors import ShapeError
+from rgs_edge.perception.dis_flow import MIN_SIDE_PX, dis_calc
 from rgs_edge.perception.masks import dilate
 from rgs_edge.perception.propagation import extend_beyond_border, fill_mask_depth, touches_border
 from rgs_edge.perception.warp import splat_occupancy, transform_project
@@ -120,9 +121,6 @@ class RegionShifts:
     shift_cells: np.ndarray
 
 
-DIS_MIN_SIDE_PX = 12  # cv2.DISOpticalFlow refuses smaller images
-
-
 class RegionFlow:
     """Median optical flow of each mask region, on the grid, inside the mask's box + margin.
 
@@ -150,17 +148,16 @@ class RegionFlow:
         y0, y1 = max(0, ys.min() - m), min(h, ys.max() + m + 1)
         x0, x1 = max(0, xs.min() - m), min(w, xs.max() + m + 1)
         # DIS needs a few patches to say anything, and OpenCV refuses inputs under 12 px
-        if min(y1 - y0, x1 - x0) < (2 * DIS_MIN_SIDE_PX if self.half else DIS_MIN_SIDE_PX):
+        if min(y1 - y0, x1 - x0) < (2 * MIN_SIDE_PX if self.half else MIN_SIDE_PX):
             return RegionShifts(lab, shifts)
         a, b = gray_prev[y0:y1, x0:x1], gray_cur[y0:y1, x0:x1]
         if self.half:  # flow on half the grid: a region's median shift needs no finer field
             bh, bw = a.shape
             a = cv2.resize(a, ((bw + 1) // 2, (bh + 1) // 2), interpolation=cv2.INTER_AREA)
             b = cv2.resize(b, ((bw + 1) // 2, (bh + 1) // 2), interpolation=cv2.INTER_AREA)
-            flow = self._dis.calc(a, b, None)
-            flow = 2.0 * cv2.resize(flow, (bw, bh), interpolation=cv2.INTER_NEAREST)
+            flow = 2.0 * cv2.resize(dis_calc(self._dis, a, b), (bw, bh), interpolation=cv2.INTER_NEAREST)
         else:
-            flow = self._dis.calc(np.ascontiguousarray(a), np.ascontiguousarray(b), None)
+            flow = dis_calc(self._dis, a, b)
         sub = lab[y0:y1, x0:x1]
         for i in range(1, n):
             sel = sub == i

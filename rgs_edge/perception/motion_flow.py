@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
+from rgs_edge.perception.dis_flow import dis_calc
 from rgs_edge.perception.warp import project_depth_dense
 
 # Residuals (px at the check's resolution) that a small pose error explains; only these enter
@@ -37,8 +38,7 @@ def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium
     DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half)."""
     check_array("flow gray_cur", gray_cur, (None, None), np.uint8)
     check_image_pair("flow gray cur/ref", gray_cur, gray_ref)
-    dis = cv2.DISOpticalFlow_create(DIS_PRESETS[preset])
-    return dis.calc(gray_cur, gray_ref, None)
+    return dis_calc(cv2.DISOpticalFlow_create(DIS_PRESETS[preset]), gray_cur, gray_ref)
 
 
 def predicted_flow(depth_cur_m: np.ndarray, T_ref_cur: np.ndarray, K: np.ndarray, proj=None) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.core.geometry import invert_T
 from rgs_edge.core.types import Mask
+from rgs_edge.perception.dis_flow import dis_calc
 from rgs_edge.perception.masks import dilate
 from rgs_edge.perception.warp import backproject, splat_occupancy, transform_project
 
@@ -93,9 +94,8 @@ def mask_flow(gray_prev: np.ndarray, gray_cur: np.ndarray, dynamic_prev: np.ndar
         return flow
     y0, y1 = max(0, ys.min() - margin_px), min(h, ys.max() + margin_px + 1)
     x0, x1 = max(0, xs.min() - margin_px), min(w, xs.max() + margin_px + 1)
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
-    box = dis.calc(np.ascontiguousarray(gray_prev[y0:y1, x0:x1]),
-                   np.ascontiguousarray(gray_cur[y0:y1, x0:x1]), None)
+    box = dis_calc(cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM), gray_prev[y0:y1, x0:x1],
+                   gray_cur[y0:y1, x0:x1])
     n, lab = cv2.connectedComponents(dynamic_prev[y0:y1, x0:x1].view(np.uint8), connectivity=8)
     sub = flow[y0:y1, x0:x1]
     for i in range(1, n):
