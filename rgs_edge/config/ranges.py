@@ -20,14 +20,14 @@ RANGES: dict[str, dict[str, str]] = {
     "SessionConfig": {"cpu_threads": ">=0", "warmup_runs": ">=0"},
     "DetectConfig": {"dilate_px": ">=0", "memory_max_overlap": _UNIT, "flush_min_fraction": _UNIT, "flush_jump_m": ">0"},
     "TrimConfig": {"behind_m": ">=0", "band_px": ">=0", "inner_px": ">=0", "step": "[1,16]"},
-    "SelfieConfig": {"threshold": _UNIT, "min_area_px": ">=0", "post_step": "[1,8]"},
+    "SelfieConfig": {"threshold": _UNIT, "min_area_px": ">=0", "post_step": "[1,8]", "snap_fraction": _UNIT},
     "YoloConfig": {"score": _UNIT, "iou": _UNIT, "mask_threshold": _UNIT, "max_det": ">=1"},
     "ScheduleConfig": {"every_n": ">=1", "max_mask_age_frames": ">=0", "pose_lag_frames": ">=0", "pose_wait_s": ">0"},
     "PropagateConfig": {"border_px": ">=0", "grow_px_per_frame": ">=0", "scale": "[1,16]"},
     "MotionConfig": {
         "residual_m": ">0", "min_region_px": ">=0", "region_fraction": _UNIT, "downscale": ">=1", "ref_gap": ">=1",
         "every": ">=1", "surface_fraction": _UNIT, "flow_px": ">=0", "flow_min_eig": ">=0", "flow_fb_px": ">=0",
-        "flow_surface_fraction": _UNIT, "max_fraction": _UNIT},
+        "flow_surface_fraction": _UNIT, "max_fraction": _UNIT, "max_free_fraction": _UNIT},
     "ResidualConfig": {"radius_px": ">=1", "min_points": ">=2", "frames": ">=1", "residual_tol_px": ">=0"},
     "KeyframePolicyConfig": {
         "n_min": ">=0", "rho": _UNIT, "t_gap": ">=1", "orb_ref_ratio": _UNIT, "orb_min_frames": ">=0",

@@ -180,22 +180,28 @@ class MaskScheduler:
 
     def _sane_motion(self, frame: Frame, motion: np.ndarray | None, cls: Mask | None) -> np.ndarray | None:
         """The motion regions, or None when what they add beyond the class mask covers more
-        than perception.motion.max_fraction of the image. The check measures motion against
-        the tracked pose, so a pose error makes the static world "move"; masking it would
-        take the tracker's static features and make the next pose worse, a feedback loop (the
-        test drives it with a wrong pose). Counted as motion_rejected, logged once."""
-        if motion is None or self.cfg.motion.max_fraction >= 1.0:
+        than perception.motion.max_fraction of the image or max_free_fraction of the pixels
+        the class mask leaves. The check measures motion against the tracked pose, so a pose
+        error makes the static world "move"; masking it would take the tracker's static
+        features and make the next pose worse, a feedback loop (the test drives it with a
+        wrong pose). Counted as motion_rejected, logged once."""
+        mc = self.cfg.motion
+        if motion is None or (mc.max_fraction >= 1.0 and mc.max_free_fraction >= 1.0):
             return motion
         extra = motion & ~cls.dynamic if cls is not None else motion
-        frac = np.count_nonzero(extra) / extra.size
-        if frac <= self.cfg.motion.max_fraction:
+        n_extra = np.count_nonzero(extra)
+        frac = n_extra / extra.size
+        free = extra.size - (np.count_nonzero(cls.dynamic) if cls is not None else 0)
+        free_frac = n_extra / max(free, 1)
+        if frac <= mc.max_fraction and free_frac <= mc.max_free_fraction:
             return motion
         self.counts["motion_rejected"] += 1
         if not self._motion_reject_logged:
-            log.warning("frame %d (%s): motion check flags %.0f %% of the image beyond the class mask "
-                        "(perception.motion.max_fraction %.2f): taken as a pose error, not used; "
-                        "further rejections counted (perception_counts.motion_rejected)",
-                        frame.frame_id, frame.name or "-", 100 * frac, self.cfg.motion.max_fraction)
+            log.warning("frame %d (%s): motion check flags %.0f %% of the image, %.0f %% of what the class "
+                        "mask leaves (perception.motion.max_fraction %.2f, max_free_fraction %.2f): taken "
+                        "as a pose error, not used; further rejections counted "
+                        "(perception_counts.motion_rejected)", frame.frame_id, frame.name or "-", 100 * frac,
+                        100 * free_frac, mc.max_fraction, mc.max_free_fraction)
             self._motion_reject_logged = True
         return None
 
@@ -294,7 +300,8 @@ class MaskScheduler:
             with span("perception.propagate"):
                 return propagate_coarse(last.coarse, last.depth_s, T_prev_cur, grid_intrinsics(K, s),
                                         frame.depth_m.shape, s, frame.frame_id, last.mask.detections,
-                                        shifts, grow, border_cells=-(-self.cfg.propagate.border_px // s))
+                                        shifts, grow, border_cells=-(-self.cfg.propagate.border_px // s),
+                                        flow_mode=self.cfg.propagate.flow_mode)
         flow = None
         if self.cfg.propagate.flow and last.gray is not None:
             with span("perception.flow"):

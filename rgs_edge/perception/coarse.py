@@ -115,10 +115,18 @@ class RegionShifts:
     """The image motion of each connected region of a coarse mask, prev -> cur.
 
     labels (Hs,Ws) int32 (0 = outside the mask, 1..n regions); shift_cells (n+1, 2) float64
-    (dx, dy) in grid cells, row 0 unused."""
+    (dx, dy) in grid cells, row 0 unused; measured (n+1,) bool: the flow gave the region's shift
+    (False: the box was too small for the flow, the shift is 0). None = every region measured."""
 
     labels: np.ndarray
     shift_cells: np.ndarray
+    measured: np.ndarray | None = None
+
+    def measured_regions(self) -> np.ndarray:
+        """(n+1,) bool, row 0 False."""
+        m = np.ones(self.shift_cells.shape[0], bool) if self.measured is None else self.measured.copy()
+        m[0] = False
+        return m
 
 
 class RegionFlow:
@@ -149,7 +157,7 @@ class RegionFlow:
         x0, x1 = max(0, xs.min() - m), min(w, xs.max() + m + 1)
         # DIS needs a few patches to say anything, and OpenCV refuses inputs under 12 px
         if min(y1 - y0, x1 - x0) < (2 * MIN_SIDE_PX if self.half else MIN_SIDE_PX):
-            return RegionShifts(lab, shifts)
+            return RegionShifts(lab, shifts, np.zeros(n, bool))
         a, b = gray_prev[y0:y1, x0:x1], gray_cur[y0:y1, x0:x1]
         if self.half:  # flow on half the grid: a region's median shift needs no finer field
             bh, bw = a.shape
@@ -212,14 +220,16 @@ def warp_cells(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_cur: np
 def propagate_coarse(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_cur: np.ndarray,
                      K_s: np.ndarray, shape: tuple[int, int], s: int, frame_id: int,
                      detections=(), shifts: RegionShifts | None = None, grow_px: int = 0,
-                     border_cells: int = 0) -> Mask:
+                     border_cells: int = 0, flow_mode: str = "union") -> Mask:
     """Carry a coarse mask to a later frame, back to full resolution.
 
     coarse_prev (Hs,Ws) bool and depth_prev_s (Hs,Ws) float32 on the grid of the mask's frame
     (downscale_mask, mask_depth); T_prev_cur (4,4) current camera -> mask's camera; K_s the
     grid's intrinsics (grid_intrinsics); shape (H,W) of the full image; shifts: the regions' own
-    motion (RegionFlow), added (union) to the geometric warp; border_cells > 0: regions cut by
-    the image edge continue that many cells beyond it (propagation.extend_beyond_border).
+    motion (RegionFlow): flow_mode "union" adds the shifted regions to the geometric warp,
+    "shift" moves each measured region by its shift alone (the warp carries the others);
+    border_cells > 0: regions cut by the image edge continue that many cells beyond it
+    (propagation.extend_beyond_border).
     Returns a full-resolution Mask, source "propagated", grown by grow_px.
     """
     check_image_pair("propagate_coarse mask/depth", coarse_prev, depth_prev_s)
@@ -233,10 +243,18 @@ def propagate_coarse(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_c
         dyn, depth, K_w, _ = extend_beyond_border(dyn, depth_prev_s, K_s, b)
         if shifts is not None:  # the regions continue beyond the edge with their own motion too
             pad = cv2.copyMakeBorder(shifts.labels.astype(np.int32), b, b, b, b, cv2.BORDER_REPLICATE)
-            shifts = RegionShifts(pad, shifts.shift_cells)
-    out = warp_cells(dyn, depth, T_prev_cur, K_w)
-    if shifts is not None:
-        out |= shift_regions(shifts)
+            shifts = RegionShifts(pad, shifts.shift_cells, shifts.measured)
+    if shifts is not None and flow_mode == "shift":
+        measured = shifts.measured_regions()
+        lab = shifts.labels
+        out = shift_regions(RegionShifts(np.where(measured[lab], lab, 0), shifts.shift_cells))
+        rest = dyn & ~measured[lab]
+        if rest.any():
+            out |= warp_cells(rest, depth, T_prev_cur, K_w)
+    else:
+        out = warp_cells(dyn, depth, T_prev_cur, K_w)
+        if shifts is not None:
+            out |= shift_regions(shifts)
     if b:
         out = np.ascontiguousarray(out[b:-b, b:-b])
     return Mask(frame_id, dilate(upscale_mask(out, s, h, w), grow_px), tuple(detections), "propagated")

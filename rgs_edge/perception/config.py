@@ -51,6 +51,12 @@ class SelfieConfig:
     # upsampled: the model's 256 px across hold no detail finer than ~2.5 frame px at 640 wide,
     # and the clean-up's labelling and dilation cost a quarter at step 2. 1 = full resolution.
     post_step: int = 2
+    # A blob grows to every smooth depth surface (perception/surfaces.py) that it covers for at
+    # least this fraction, before the dilation: the model's outline at 256 px across falls short
+    # of a person's edge and cuts off limbs and a second person half hidden behind the first,
+    # while their body surfaces end at the person's outline (a depth step to the wall, a crease
+    # to the floor). 0 = off.
+    snap_fraction: float = 0.0
 
     def validate(self, path: str = "perception.detect.selfie") -> None:
         _check_fraction(path, "threshold", self.threshold)
@@ -172,6 +178,12 @@ class PropagateConfig:
     # never smaller than the moved mask (a cell is dynamic when any of its pixels is), within
     # s-1 px of the full-resolution warp at the edges. 1 = full resolution, dense flow.
     scale: int = 1
+    # With flow on the grid (scale > 1), where a region goes: "union" = where the camera's motion
+    # takes it (the depth warp) and where its own shift takes it, both covered; "shift" = where
+    # its own shift takes it (the flow is measured in the image, so the shift holds the camera's
+    # motion too; the depth warp is only for regions the flow could not measure). The union of
+    # the two also covers the ground between them: a walking person's step of floor.
+    flow_mode: Literal["union", "shift"] = "union"
     # Extra dilation (px) per frame of mask age, covering the object's own unmodelled motion.
     grow_px_per_frame: float = 1.0
 
@@ -228,9 +240,14 @@ class MotionConfig:
     # motion_rejected): masking them would starve the tracker and make the next pose worse.
     # A pushed box or a carried bag covers far less. 1 = never reject.
     max_fraction: float = 0.3
+    # ... or more than this fraction of what the class mask leaves: with people filling most of
+    # the view, a small pose error flags most of the little static scene left, under
+    # max_fraction of the image but all the tracker has. 1 = never reject.
+    max_free_fraction: float = 1.0
 
     def validate(self, path: str = "perception.motion") -> None:
-        for key in ("region_fraction", "surface_fraction", "flow_surface_fraction", "max_fraction"):
+        for key in ("region_fraction", "surface_fraction", "flow_surface_fraction", "max_fraction",
+                    "max_free_fraction"):
             _check_fraction(path, key, getattr(self, key))
         for key in ("every", "ref_gap", "downscale"):
             if getattr(self, key) < 1:

@@ -17,6 +17,7 @@ import numpy as np
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.perception.masks import components
 from rgs_edge.perception.motion_flow import flow_moving, flow_residual_px
+from rgs_edge.perception.surfaces import grow_to_surfaces, surface_segments
 from rgs_edge.perception.warp import project_depth_dense
 
 
@@ -59,64 +60,6 @@ def regions(mask: np.ndarray, min_region_px: int) -> tuple[np.ndarray, int]:
     k = int(np.count_nonzero(big))
     keep[big] = np.arange(1, k + 1, dtype=np.int32)
     return keep.take(lab), k
-
-
-def surface_segments(depth_m: np.ndarray, K: np.ndarray, rel_jump: float = 0.03,
-                     normal_cos: float = 0.9) -> tuple[np.ndarray, int]:
-    """Smooth surfaces of a depth image -> (labels (H,W) int32, 0 = edge/invalid; count).
-
-    Pixels are separated by depth jumps (> rel_jump * z between neighbours) and by creases
-    (neighbouring normals with cosine < normal_cos), so a box's face is one segment apart from
-    the floor it stands on."""
-    check_array("surface depth", depth_m, (None, None), np.float32)
-    h, w = depth_m.shape
-    d = depth_m
-    # The back-projected points, one plane per coordinate (x = a(u) z, y = b(v) z), each
-    # smoothed: normals from raw sensor depth are too noisy. Per-plane maths: numpy's
-    # reductions over a last axis of 3, and stacking and splitting the planes, cost more.
-    a = (np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0])
-    b = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
-    X, Y, Z = (cv2.GaussianBlur(A, (5, 5), 0) for A in (a * d, b * d, d))
-
-    def grad(A: np.ndarray, axis: int) -> np.ndarray:  # central difference, 0 on the border
-        g = np.zeros((h, w), np.float32)
-        if axis == 1:
-            np.subtract(A[:, 2:], A[:, :-2], out=g[:, 1:-1])
-        else:
-            np.subtract(A[2:], A[:-2], out=g[1:-1])
-        return g
-
-    dx = [grad(A, 1) for A in (X, Y, Z)]
-    dy = [grad(A, 0) for A in (X, Y, Z)]
-    nx = dx[1] * dy[2] - dx[2] * dy[1]
-    ny = dx[2] * dy[0] - dx[0] * dy[2]
-    nz = dx[0] * dy[1] - dx[1] * dy[0]
-    inv = 1.0 / (np.sqrt(nx * nx + ny * ny + nz * nz) + np.float32(1e-9))
-    nx, ny, nz = nx * inv, ny * inv, nz * inv
-    edge = d <= 0
-    zr = np.maximum(d, 0.1)
-    edge[:, 1:] |= np.abs(d[:, 1:] - d[:, :-1]) > rel_jump * zr[:, 1:]
-    edge[1:] |= np.abs(d[1:] - d[:-1]) > rel_jump * zr[1:]
-    edge[:, 1:] |= nx[:, 1:] * nx[:, :-1] + ny[:, 1:] * ny[:, :-1] + nz[:, 1:] * nz[:, :-1] < normal_cos
-    edge[1:] |= nx[1:] * nx[:-1] + ny[1:] * ny[:-1] + nz[1:] * nz[:-1] < normal_cos
-    edge = cv2.dilate(edge.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    n_lab, lab = cv2.connectedComponents((~edge).view(np.uint8), connectivity=4)
-    return lab.astype(np.int32), n_lab - 1
-
-
-def grow_to_surfaces(seeds: np.ndarray, labels: np.ndarray, min_fraction: float,
-                     max_area_fraction: float = 0.3) -> np.ndarray:
-    """Seeds (H,W) bool plus every surface segment in which >= min_fraction of pixels are seeds
-    (a moving object's leading edge marks its whole face), segments larger than
-    max_area_fraction of the image excepted (the floor, a wall)."""
-    n = int(labels.max()) + 1
-    size = np.bincount(labels.ravel(), minlength=n)
-    hit = np.bincount(labels[seeds], minlength=n)  # seeded pixels per segment
-    take = (hit >= min_fraction * np.maximum(size, 1)) & (size <= max_area_fraction * labels.size) & (hit > 0)
-    take[0] = False
-    out = seeds | take[labels]
-    # Close the speckle edges inside a taken face (noisy depth breaks pixels off it).
-    return cv2.morphologyEx(out.view(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
 
 
 def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.ndarray,

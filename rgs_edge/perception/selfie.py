@@ -20,6 +20,7 @@ from rgs_edge.errors import ModelError
 from rgs_edge.perception.config import DetectConfig, PerceptionConfig
 from rgs_edge.perception.masks import Letterbox, blobs_kept, drop_flush_blobs, letterbox, unletterbox
 from rgs_edge.perception.session import ModelSession, check_finite, open_model
+from rgs_edge.perception.surfaces import snap_to_surfaces
 
 log = logging.getLogger(__name__)
 
@@ -35,16 +36,23 @@ def selfie_preprocess(rgb: np.ndarray, in_w: int, in_h: int, mode: str) -> tuple
     return (img.astype(np.float32) * (1.0 / 255.0))[None], lb
 
 
-def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, depth_m: np.ndarray, cfg: DetectConfig
-                       ) -> tuple[np.ndarray, tuple[Detection, ...], int]:
+def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, depth_m: np.ndarray, cfg: DetectConfig,
+                       K: np.ndarray | None = None) -> tuple[np.ndarray, tuple[Detection, ...], int]:
     """prob_in (in_h,in_w) person probability over the model input, depth_m (H,W) float32 of the
-    frame -> (dynamic (H,W) bool, thresholded, cleaned of flush and small blobs, dilated;
-    one Detection per kept blob, boxes in frame px; flush blobs dropped).
+    frame, K (3,3) its intrinsics (needed with cfg.selfie.snap_fraction > 0) -> (dynamic (H,W)
+    bool, thresholded, cleaned of flush blobs, grown to the surfaces it covers, cleaned of small
+    blobs, dilated; one Detection per kept blob, boxes in frame px; flush blobs dropped).
 
     Works on the grid of every cfg.selfie.post_step-th frame pixel (areas, the dilation and the
     flush check's ring scaled to it) and upsamples the result (nearest)."""
     check_array("selfie prob", prob_in, (None, None))
     check_array("selfie depth_m", depth_m, (None, None), np.float32)
+    snap = cfg.selfie.snap_fraction
+    if snap > 0:
+        if K is None:
+            raise ValueError("selfie_postprocess: perception.detect.selfie.snap_fraction > 0 needs the "
+                             "frame's intrinsics K")
+        check_array("selfie K", K, (3, 3))
     in_h, in_w = prob_in.shape
     h, w = depth_m.shape
     s = max(1, int(cfg.selfie.post_step))
@@ -52,10 +60,14 @@ def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, depth_m: np.ndarray, 
     prob = unletterbox(prob_in.astype(np.float32), lb, in_w, in_h, ws, hs)
     raw = prob > cfg.selfie.threshold
     dropped = 0
+    depth_s = depth_m if s == 1 else np.ascontiguousarray(depth_m[::s, ::s])
     if cfg.flush_min_fraction > 0:
-        depth_s = depth_m if s == 1 else np.ascontiguousarray(depth_m[::s, ::s])
         raw, dropped = drop_flush_blobs(raw, depth_s, cfg.flush_jump_m, cfg.flush_min_fraction,
                                         step=max(1, 4 // s), ring_px=10.0 / s, keep_border=cfg.flush_keep_border)
+    if snap > 0:
+        K_s = np.array(K, np.float64, copy=True)
+        K_s[:2] /= s  # pixel i of the grid is frame pixel i*s
+        raw = snap_to_surfaces(raw, depth_s, K_s, snap)
     dyn, dets = blobs_kept(raw, prob, -(-cfg.selfie.min_area_px // (s * s)), round(cfg.dilate_px / s), "person", 0)
     if s == 1:
         return dyn, dets, dropped
@@ -107,7 +119,7 @@ class SelfieSegmenter:
         t1 = time.perf_counter_ns()
         prob_in = self._infer(x)
         t2 = time.perf_counter_ns()
-        dyn, dets, dropped = selfie_postprocess(prob_in, lb, frame.depth_m, self.cfg.detect)
+        dyn, dets, dropped = selfie_postprocess(prob_in, lb, frame.depth_m, self.cfg.detect, frame.intrinsics.K)
         if dropped:
             self.counts["flush_blobs_dropped"] = self.counts.get("flush_blobs_dropped", 0) + dropped
         t3 = time.perf_counter_ns()

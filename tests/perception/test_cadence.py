@@ -257,6 +257,28 @@ def test_motion_from_a_wrong_pose_is_rejected_not_masked():
         assert (m.dynamic & ~truth[i]).mean() < cfg.motion.max_fraction + 0.05, i
 
 
+def test_motion_flagging_most_of_what_people_leave_is_rejected():
+    """People fill three quarters of the view: a pose error flags the little wall left, under
+    max_fraction of the image but most of what the tracker has. max_free_fraction rejects it."""
+    crowd = Patch(1.2, -5.0, 0.45, -5.0, 5.0, (255, 0, 0))
+    frames, truth, _ = _sequence(8, lambda i: [WALL, crowd])
+    assert 0.6 < truth[7].mean() < 0.85
+    wrong = {i: pose(tx=0.02 * i, tz=(0.3 if i >= 4 else 0.0), rot=(0, 0.004 * i, 0)) for i in range(8)}
+    # Detected on every frame: the class masks are right, only the motion check errs.
+    cfg = PerceptionConfig(schedule=ScheduleConfig(every_n=1, pose_lag_frames=0), combine="class_or_motion",
+                           motion=MotionConfig(min_region_px=30, downscale=1))
+    free = lambda m, i: (m.dynamic & ~truth[i]).sum() / (~truth[i]).sum()
+    old_guard = MaskScheduler(cfg, OracleDetector(truth))
+    unguarded = _run(old_guard, frames, wrong)
+    assert old_guard.counts["motion_rejected"] == 0 and free(unguarded[-1], 7) > 0.5
+    new = dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, max_free_fraction=0.5))
+    sched = MaskScheduler(new, OracleDetector(truth))
+    masks = _run(sched, frames, wrong)
+    assert sched.counts["motion_rejected"] >= 1
+    assert all(free(m, i) < 0.5 for i, m in enumerate(masks))
+    assert all((m.dynamic & truth[i]).sum() > 0.85 * truth[i].sum() for i, m in enumerate(masks))
+
+
 def test_a_stopped_tracker_ends_the_wait_for_poses():
     """Offline, a mask waits for the tracker's pose of frame i - lag; when the tracker stage ends
     (finished or failed) no pose will come, and the wait must end then, not at pose_wait_s."""

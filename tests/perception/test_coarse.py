@@ -81,6 +81,29 @@ def test_region_flow_follows_an_object_that_moves_itself():
     assert recall(moved) > recall(geo) + 0.05 and recall(moved) > 0.8
 
 
+def test_shift_mode_moves_a_walking_region_by_its_flow_alone():
+    # The object moved itself, the camera stood still: the union also keeps its old place (the
+    # ground it left), the shift mode only where it went; a region the flow could not measure
+    # still follows the camera's motion.
+    box2 = Patch(1.5, -0.15, 0.25, -0.2, 0.3, (255, 0, 0))
+    rgb0, depth0, ids0 = render(pose(), [WALL, BOX])
+    rgb1, _, ids1 = render(pose(), [WALL, box2])
+    s = 2
+    g0, g1 = (downscale_gray(cv2.cvtColor(x, cv2.COLOR_RGB2GRAY), s) for x in (rgb0, rgb1))
+    shifts = RegionFlow(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).shifts(g0, g1, downscale_mask(ids0 == 1, s))
+    union = coarse_propagate(ids0 == 1, depth0, np.eye(4), s, shifts=shifts)
+    moved = coarse_propagate(ids0 == 1, depth0, np.eye(4), s, shifts=shifts, flow_mode="shift")
+    truth, left = ids1 == 1, (ids0 == 1) & (ids1 != 1)
+    recall = lambda a: (a & truth).sum() / truth.sum()
+    assert recall(moved) > 0.8 and recall(union) >= recall(moved)
+    assert (moved & left).sum() < 0.3 * (union & left).sum()
+    unmeasured = RegionShifts(shifts.labels, shifts.shift_cells, np.zeros(len(shifts.shift_cells), bool))
+    T = pose(tx=0.1)
+    np.testing.assert_array_equal(
+        coarse_propagate(ids0 == 1, depth0, T, s, shifts=unmeasured, flow_mode="shift"),
+        coarse_propagate(ids0 == 1, depth0, T, s))
+
+
 def test_each_region_moves_by_its_own_shift():
     lab = np.zeros((20, 30), np.int32)
     lab[2:5, 2:5] = 1
@@ -116,8 +139,10 @@ def test_region_flow_measures_a_textured_shift_on_the_grid_and_on_half_of_it(hal
     g0, g1 = tex[10:130, 10:170], tex[7:127, 4:164]  # content moves +6 cells right, +3 down
     m = np.zeros((120, 160), bool)
     m[30:90, 40:110] = True
-    sh = RegionFlow(half=half).shifts(np.ascontiguousarray(g0), np.ascontiguousarray(g1), m).shift_cells[1]
+    rs = RegionFlow(half=half).shifts(np.ascontiguousarray(g0), np.ascontiguousarray(g1), m)
+    sh = rs.shift_cells[1]
     assert abs(sh[0] - 6) < 1.0 and abs(sh[1] - 3) < 1.0
+    assert rs.measured_regions().tolist() == [False, True]
 
 
 @pytest.mark.parametrize("half", [False, True])
@@ -129,4 +154,4 @@ def test_region_flow_on_a_grid_too_small_for_dis_gives_no_shift(half):
     mask = np.zeros((14, 20), bool)
     mask[4:9, 6:12] = True
     rs = RegionFlow(half=half, margin_cells=2).shifts(a, np.roll(a, 1, axis=1), mask)
-    assert np.all(rs.shift_cells == 0)
+    assert np.all(rs.shift_cells == 0) and not rs.measured_regions().any()  # left to the depth warp

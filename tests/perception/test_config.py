@@ -34,7 +34,8 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "residual.residual_tol_px": 3.0, "residual.frames": 3,
                "detect.flush_min_fraction": 0.15, "detect.flush_jump_m": 0.1, "motion.flow_preset": "medium",
                "detect.flush_keep_border": False, "detect.selfie.post_step": 2,
-               "trim.behind_m": 0.15, "trim.band_px": 20, "trim.inner_px": 3, "trim.step": 4}
+               "trim.behind_m": 0.15, "trim.band_px": 20, "trim.inner_px": 3, "trim.step": 4,
+               "detect.selfie.snap_fraction": 0.0, "propagate.flow_mode": "union", "motion.max_free_fraction": 1.0}
 
 
 def _lookup(d: dict, dotted: str):
