@@ -23,8 +23,9 @@ runtime:
       modes: [offline]
 perception:
   detector: selfie          # MediaPipe selfie segmentation (ONNX, committed in models/), CPU
-  # General model letterboxed, threshold 0.2, 10 px dilation, and the background seen past an
-  # outline trimmed from every mask (perception/config.py defaults).
+  # General model letterboxed, threshold 0.2 (perception/config.py defaults), 8 px dilation and
+  # its blobs grown to the body surfaces they cover (below), and the background seen past an
+  # outline trimmed from every mask (config.py defaults).
   # The segmenter is cheap on a CPU, so it runs every 2nd frame, more often than YOLOv8 on the
   # Orin: at every 5th the masks fall behind people walking close to the camera
   # (`rgs-edge bench perception` prints recall per cadence).
@@ -38,6 +39,13 @@ perception:
     # The segmenter also fires on posters and other pictures of people: a part of its mask
     # flush with its surroundings (no depth step along its outline) is a picture, not a body.
     flush_min_fraction: 0.15
+    # Its outline (256 px across) falls short of a person's edge and cuts off limbs and a second
+    # person half behind the first: each blob grows to the smooth depth surfaces it covers for
+    # at least half (perception/surfaces.py), and the margin left around it is narrower than
+    # the default 10 px (`rgs-edge bench tracker` prints recall and static pixels masked).
+    dilate_px: 8
+    selfie:
+      snap_fraction: 0.5
   session:
     cpu_threads: 1          # ONNX Runtime intra-op threads: the model runs on the perception thread
   # Masks move with their own flow as well as the camera, and a person cut by the image edge
@@ -49,6 +57,10 @@ perception:
     flow: true
     border_px: 32
     scale: 4
+    # A region goes where its own flow shift takes it (measured in the image, the shift holds the
+    # camera's motion too): the union with the depth warp also masked the floor a walking person
+    # had just left.
+    flow_mode: shift
   # The selfie model knows people, not what they carry (a helmet, a bag, a pushed box) and
   # misses people cut by the image edge: the motion check adds what moves, by depth and by
   # optical flow. The flow's forward-backward check keeps DIS's wrong matches on fine texture
@@ -58,6 +70,9 @@ perception:
     flow_px: 2.0
     flow_fb_px: 0.5
     downscale: 3
+    # People filling most of the view leave little static scene, and a small pose error flags
+    # all of it: motion regions over half of what the class mask leaves are a pose error.
+    max_free_fraction: 0.5
   # ... and what neither sees (a close torso without a head, in a plaid shirt that defeats
   # the flow's round trip) the tracker does: matches its pose rejects, clustered and moving
   # alike, mask their region for the next frames (perception/residual_regions.py).

@@ -26,16 +26,16 @@ CPU_PERCEPTION_AT_09BF4BA = {
 # What the cpu profile changed on purpose since (old key or new key -> value now): the grid
 # propagation and the reduced-resolution motion check of the throughput work, ORT on one thread;
 # the flow motion test on, with its forward-backward check; detect memory joins only missed people;
-# the selfie clean-up on every 2nd pixel.
+# the selfie clean-up on every 2nd pixel; the selfie blobs grown to surfaces with an 8 px margin.
 CHANGED_SINCE = {"motion_downscale": 3, "session": {**CPU_PERCEPTION_AT_09BF4BA["session"], "cpu_threads": 1},
-                 "motion_flow_px": 2.0}
+                 "motion_flow_px": 2.0, "dilate_px": 8}
 ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_max_overlap": 0.3,
                "residual.enabled": True, "residual.radius_px": 24, "residual.min_points": 4,
                "residual.residual_tol_px": 3.0, "residual.frames": 3,
                "detect.flush_min_fraction": 0.15, "detect.flush_jump_m": 0.1, "motion.flow_preset": "medium",
                "detect.flush_keep_border": False, "detect.selfie.post_step": 2,
                "trim.behind_m": 0.15, "trim.band_px": 20, "trim.inner_px": 3, "trim.step": 4,
-               "detect.selfie.snap_fraction": 0.0, "propagate.flow_mode": "union", "motion.max_free_fraction": 1.0}
+               "detect.selfie.snap_fraction": 0.5, "propagate.flow_mode": "shift", "motion.max_free_fraction": 0.5}
 
 
 def _lookup(d: dict, dotted: str):
