@@ -63,19 +63,23 @@ def test_camera_motion_covers_what_the_full_resolution_warp_covers(T_wc_cur, s):
         assert mask_iou(coarse, full) > 0.85
 
 
-def test_region_flow_follows_an_object_that_moves_itself():
+def _box_moved_by_itself(s: int = 2):
+    """The box slides right, the camera stands still -> (depth0, box before, box after, its flow
+    shifts measured on the grid of s)."""
     box2 = Patch(1.5, -0.15, 0.25, -0.2, 0.3, (255, 0, 0))
     rgb0, depth0, ids0 = render(pose(), [WALL, BOX])
     rgb1, _, ids1 = render(pose(), [WALL, box2])
-    s = 2
     g0, g1 = (downscale_gray(cv2.cvtColor(x, cv2.COLOR_RGB2GRAY), s) for x in (rgb0, rgb1))
-    m0 = downscale_mask(ids0 == 1, s)
     # The default preset suits the 160x120 grid of a 640x480 frame; this one is 80x60.
-    shifts = RegionFlow(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).shifts(g0, g1, m0)
+    shifts = RegionFlow(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).shifts(g0, g1, downscale_mask(ids0 == 1, s))
+    return depth0, ids0 == 1, ids1 == 1, shifts
+
+
+def test_region_flow_follows_an_object_that_moves_itself():
+    depth0, before, truth, shifts = _box_moved_by_itself()
     assert shifts.shift_cells.shape == (2, 2) and shifts.shift_cells[1, 0] > 2  # moved right
-    geo = coarse_propagate(ids0 == 1, depth0, np.eye(4), s)
-    moved = coarse_propagate(ids0 == 1, depth0, np.eye(4), s, shifts=shifts)
-    truth = ids1 == 1
+    geo = coarse_propagate(before, depth0, np.eye(4), 2)
+    moved = coarse_propagate(before, depth0, np.eye(4), 2, shifts=shifts)
     recall = lambda a: (a & truth).sum() / truth.sum()
     # (a 160x120 image: the box is 20x25 cells and its texture near the grid's resolution)
     assert recall(moved) > recall(geo) + 0.05 and recall(moved) > 0.8
@@ -85,23 +89,18 @@ def test_shift_mode_moves_a_walking_region_by_its_flow_alone():
     # The object moved itself, the camera stood still: the union also keeps its old place (the
     # ground it left), the shift mode only where it went; a region the flow could not measure
     # still follows the camera's motion.
-    box2 = Patch(1.5, -0.15, 0.25, -0.2, 0.3, (255, 0, 0))
-    rgb0, depth0, ids0 = render(pose(), [WALL, BOX])
-    rgb1, _, ids1 = render(pose(), [WALL, box2])
+    depth0, before, truth, shifts = _box_moved_by_itself()
     s = 2
-    g0, g1 = (downscale_gray(cv2.cvtColor(x, cv2.COLOR_RGB2GRAY), s) for x in (rgb0, rgb1))
-    shifts = RegionFlow(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).shifts(g0, g1, downscale_mask(ids0 == 1, s))
-    union = coarse_propagate(ids0 == 1, depth0, np.eye(4), s, shifts=shifts)
-    moved = coarse_propagate(ids0 == 1, depth0, np.eye(4), s, shifts=shifts, flow_mode="shift")
-    truth, left = ids1 == 1, (ids0 == 1) & (ids1 != 1)
+    union = coarse_propagate(before, depth0, np.eye(4), s, shifts=shifts)
+    moved = coarse_propagate(before, depth0, np.eye(4), s, shifts=shifts, flow_mode="shift")
+    left = before & ~truth
     recall = lambda a: (a & truth).sum() / truth.sum()
     assert recall(moved) > 0.8 and recall(union) >= recall(moved)
     assert (moved & left).sum() < 0.3 * (union & left).sum()
     unmeasured = RegionShifts(shifts.labels, shifts.shift_cells, np.zeros(len(shifts.shift_cells), bool))
     T = pose(tx=0.1)
-    np.testing.assert_array_equal(
-        coarse_propagate(ids0 == 1, depth0, T, s, shifts=unmeasured, flow_mode="shift"),
-        coarse_propagate(ids0 == 1, depth0, T, s))
+    np.testing.assert_array_equal(coarse_propagate(before, depth0, T, s, shifts=unmeasured, flow_mode="shift"),
+                                  coarse_propagate(before, depth0, T, s))
 
 
 def test_each_region_moves_by_its_own_shift():
