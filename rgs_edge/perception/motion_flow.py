@@ -35,9 +35,8 @@ DIS_PRESETS = {"fast": cv2.DISOPTICAL_FLOW_PRESET_FAST, "medium": cv2.DISOPTICAL
 
 def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium") -> np.ndarray:
     """(H,W,2) float32 flow (dx, dy) px: gray_cur(y, x) ~ gray_ref(y + dy, x + dx).
-    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half)."""
-    check_array("flow gray_cur", gray_cur, (None, None), np.uint8)
-    check_image_pair("flow gray cur/ref", gray_cur, gray_ref)
+    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half); the
+    images are checked by dis_flow.dis_calc."""
     return dis_calc(cv2.DISOpticalFlow_create(DIS_PRESETS[preset]), gray_cur, gray_ref)
 
 

@@ -60,7 +60,8 @@ def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, depth_m: np.ndarray, 
     prob = unletterbox(prob_in.astype(np.float32), lb, in_w, in_h, ws, hs)
     raw = prob > cfg.selfie.threshold
     dropped = 0
-    depth_s = depth_m if s == 1 else np.ascontiguousarray(depth_m[::s, ::s])
+    if cfg.flush_min_fraction > 0 or snap > 0:
+        depth_s = depth_m if s == 1 else np.ascontiguousarray(depth_m[::s, ::s])
     if cfg.flush_min_fraction > 0:
         raw, dropped = drop_flush_blobs(raw, depth_s, cfg.flush_jump_m, cfg.flush_min_fraction,
                                         step=max(1, 4 // s), ring_px=10.0 / s, keep_border=cfg.flush_keep_border)
