@@ -43,7 +43,8 @@ RANGES: dict[str, dict[str, str]] = {
     "PoseConfig": {
         "ransac_reproj_px": ">0", "ransac_iterations": ">=1", "ransac_confidence": "(0,1)", "chi2_mono": ">0",
         "chi2_rgbd": ">0", "rounds": ">=1", "iterations": ">=1", "converged_twist": ">0",
-        "virtual_baseline_m": ">0", "min_inliers": ">=6", "restart_dist_m": ">=0", "restart_angle_deg": ">=0"},
+        "virtual_baseline_m": ">0", "min_inliers": ">=6", "restart_dist_m": ">=0", "restart_angle_deg": ">=0",
+        "motion_prior_m": ">=0", "motion_prior_deg": ">=0"},
     "LocalMapConfig": {
         "n_recent_kfs": ">=1", "max_local_kfs": ">=1", "near_kf_dist_m": ">=0", "near_kf_angle_deg": "[0,180]",
         "min_init_points": ">=6", "max_new_points": ">=0", "fuse_radius_px": ">=0", "fuse_depth_rel": ">=0",

@@ -93,6 +93,12 @@ class PoseConfig:
     # only RANSAC can be pulled cm off by unmasked dynamic matches; costs one refinement then)
     restart_dist_m: float = 0.01
     restart_angle_deg: float = 0.5
+    # Motion prior of the frame pose (pose_opt.MotionPrior): the deviation of the camera from the
+    # constant-velocity prediction enters the refinement with these standard deviations (per
+    # frame; m, deg). 0 = off. Matches spread over the view outweigh it by orders of magnitude;
+    # it holds the directions a narrow strip of static scene leaves loose.
+    motion_prior_m: float = 0.0
+    motion_prior_deg: float = 0.0
     second_pass: bool = False  # re-match the local map at the refined pose and refine again
     # (a second matching and refinement per frame for little ATE on the generated scenes)
 

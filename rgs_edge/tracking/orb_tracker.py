@@ -44,7 +44,7 @@ from rgs_edge.tracking.local_mapping import LocalBAWorker
 from rgs_edge.tracking.loop_closing import LoopCloser
 from rgs_edge.tracking.matching import match_projection, predict_octave
 from rgs_edge.tracking.pose_guard import find_spike, resolved_better
-from rgs_edge.tracking.pose_opt import Observations, pnp_ransac, refine_best_start
+from rgs_edge.tracking.pose_opt import MotionPrior, Observations, pnp_ransac, refine_best_start
 from rgs_edge.tracking.relocalization import relocalize
 
 log = logging.getLogger(__name__)
@@ -156,10 +156,11 @@ class OrbTracker:
         if self._lost_since is not None:
             return self._track_lost(frame, feats, dynamic)
         T_pred = self._T_cw_last if self._velocity is None else self._velocity @ self._T_cw_last
-        res = self._track_local_map(feats, T_pred)
+        prior = self._motion_prior(T_pred)
+        res = self._track_local_map(feats, T_pred, prior=prior)
         if res is not None and self._velocity is not None and self.cfg.pose_guard.enabled:
             with span("tracker.pose_guard"):
-                res = self._guard_spike(frame, feats, T_pred, res)
+                res = self._guard_spike(frame, feats, T_pred, res, prior)
         if res is None:
             res = self._track_fallback(feats, T_pred)
         if res is None:
@@ -242,9 +243,18 @@ class OrbTracker:
         return Observations(np.take(self.points.p_w, pt_ids, axis=0), np.take(feats.uv, kp_idx, axis=0),
                             feats.depth_m[kp_idx], self._inv_sigma_lv[feats.octave[kp_idx]])
 
+    def _motion_prior(self, T_pred: np.ndarray) -> MotionPrior | None:
+        """The refinement's motion prior at the constant-velocity prediction T_pred (4,4); None
+        without a velocity (the prediction is the last pose, not a motion model) or when off."""
+        cp = self.cfg.pose
+        if self._velocity is None or cp.motion_prior_m <= 0 or cp.motion_prior_deg <= 0:
+            return None
+        return MotionPrior.of(T_pred, cp.motion_prior_m, cp.motion_prior_deg)
+
     def _solve(self, feats: Features, pt_ids: np.ndarray, kp_idx: np.ndarray, T_init: np.ndarray,
-               use_ransac: bool):
-        """PnP-RANSAC (optional) + robust refinement. -> (T_cw, inlier mask) or None."""
+               use_ransac: bool, prior: MotionPrior | None = None):
+        """PnP-RANSAC (optional) + robust refinement (with the motion prior when given).
+        -> (T_cw, inlier mask) or None."""
         obs = self._observations(feats, pt_ids, kp_idx)
         cp = self.cfg.pose
         starts: list[tuple[np.ndarray, np.ndarray | None]] = [(T_init, None)]
@@ -260,7 +270,7 @@ class OrbTracker:
                         or rotation_angle_deg(d[:3, :3]) > cp.restart_angle_deg):
                     starts.append((T_init, None))
         with span("tracker.refine"):
-            T, inl = refine_best_start(starts, obs, self.K, cp)
+            T, inl = refine_best_start(starts, obs, self.K, cp, prior)
         if inl.sum() < self.cfg.pose.min_inliers:
             return None
         why = guards.rigid_problem(T, "frame pose")
@@ -270,7 +280,8 @@ class OrbTracker:
             return None
         return T, inl
 
-    def _track_local_map(self, feats: Features, T_pred: np.ndarray, use_ransac: bool = True):
+    def _track_local_map(self, feats: Features, T_pred: np.ndarray, use_ransac: bool = True,
+                         prior: MotionPrior | None = None):
         """Match the local map at T_pred (wider window if needed), solve, re-match, re-solve.
         -> (T_cw, inlier point ids, their kp idx, n matches, visible ids) or None."""
         if len(feats) == 0:
@@ -282,7 +293,7 @@ class OrbTracker:
             pt, kp, vis = self._project_and_match(feats, ids, T_pred, cm.wide_window_px)
         if pt.size < self.cfg.pose.min_inliers:
             return None
-        sol = self._solve(feats, pt, kp, T_pred, use_ransac)
+        sol = self._solve(feats, pt, kp, T_pred, use_ransac, prior)
         if sol is None:
             return None
         T, inl = sol
@@ -291,7 +302,7 @@ class OrbTracker:
             ids = self._local_points(T)
             pt2, kp2, vis = self._project_and_match(feats, ids, T, cm.window_px)
             if pt2.size >= pt.size * 0.8:
-                sol2 = self._solve(feats, pt2, kp2, T, use_ransac=False)
+                sol2 = self._solve(feats, pt2, kp2, T, use_ransac=False, prior=prior)
                 if sol2 is not None:
                     (T, inl), pt, kp, n_matches = sol2, pt2, kp2, int(pt2.size)
         self.points.n_visible[vis] += 1
@@ -305,7 +316,7 @@ class OrbTracker:
         uv, _ = project(np.take(self.points.p_w, pt, axis=0) @ T_cw[:3, :3].T + T_cw[:3, 3], self.K)
         self._last_outliers = (kp, np.take(feats.uv, kp, axis=0) - uv)
 
-    def _guard_spike(self, frame: Frame, feats: Features, T_pred: np.ndarray, res):
+    def _guard_spike(self, frame: Frame, feats: Features, T_pred: np.ndarray, res, prior: MotionPrior | None):
         """The pose-spike guard (pose_guard.py): a pose that jumped from the motion prediction,
         pulled by matches crowded in one region, is solved again from the prediction without that
         region; the map points that pulled it are culled (they moved). -> res or the re-solve."""
@@ -321,7 +332,7 @@ class OrbTracker:
         keep &= ~np.isin(pt_all, pt[spike.drivers])
         if int(keep.sum()) < self.cfg.pose.min_inliers:
             return res
-        sol = self._solve(feats, pt_all[keep], kp_all[keep], T_pred, use_ransac=True)
+        sol = self._solve(feats, pt_all[keep], kp_all[keep], T_pred, use_ransac=True, prior=prior)
         if sol is None or not resolved_better(T_pred, spike, sol[0], self.cfg.pose_guard):
             return res
         T2, inl2 = sol

@@ -5,6 +5,12 @@ whitened residual of each observation: reprojection (u, v) and, where the keypoi
 a virtual-stereo disparity residual bf/z (ORB-SLAM's RGB-D trick: depth noise grows with z^2,
 disparity noise does not, so far points weigh less without a per-point model). Observations
 are re-classified as in/outliers by chi-square after every round, as ORB-SLAM does.
+
+An optional motion prior (MotionPrior) adds the deviation from the motion model's prediction as
+one more whitened residual. Where the matches pin the pose (points spread over the view) it
+weighs nothing next to them; where they leave a direction loose (the static scene reduced to a
+narrow strip between people) it holds that direction at the prediction instead of letting a few
+matches on an unmasked moving object, or noise, slide the pose centimetres along it.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rgs_edge.core.geometry import make_T, se3_exp
+from rgs_edge.core.geometry import invert_T, make_T, se3_exp, se3_log
 from rgs_edge.tracking.config import PoseConfig
 
 
@@ -30,6 +36,20 @@ class Observations:
     uv: np.ndarray
     depth_m: np.ndarray
     inv_sigma: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class MotionPrior:
+    """The motion model's pose T_cw_pred (4,4) and the information (6,) of the deviation twist
+    (rho m, phi rad) of T_cw against it: 1 / sigma^2 in chi-square units of the whitened residuals."""
+
+    T_cw_pred: np.ndarray
+    info: np.ndarray
+
+    @staticmethod
+    def of(T_cw_pred: np.ndarray, sigma_m: float, sigma_deg: float) -> "MotionPrior":
+        s = np.array([sigma_m] * 3 + [np.radians(sigma_deg)] * 3, np.float64)
+        return MotionPrior(T_cw_pred, 1.0 / (s * s))
 
 
 def pnp_ransac(p_w: np.ndarray, uv: np.ndarray, K: np.ndarray, cfg: PoseConfig,
@@ -103,8 +123,9 @@ def chi2_of(T_cw: np.ndarray, obs: Observations, K: np.ndarray, bf: float):
 
 
 def refine_pose(T_cw: np.ndarray, obs: Observations, K: np.ndarray, cfg: PoseConfig,
-                inliers: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Robust Gauss-Newton refinement of T_cw (4,4). Returns (T_cw, inliers (N,) bool)."""
+                inliers: np.ndarray | None = None, prior: MotionPrior | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Robust Gauss-Newton refinement of T_cw (4,4), with the motion prior's residual when
+    given. Returns (T_cw, inliers (N,) bool)."""
     n = obs.p_w.shape[0]
     inl = np.ones(n, bool) if inliers is None else inliers.copy()
     bf = K[0, 0] * cfg.virtual_baseline_m
@@ -128,6 +149,10 @@ def refine_pose(T_cw: np.ndarray, obs: Observations, K: np.ndarray, cfg: PoseCon
             Jw = _jacobian(p_c, K, bf, has_d, sub.inv_sigma * sw).reshape(-1, 6)
             H = Jw.T @ Jw
             g = Jw.T @ (r * sw[:, None]).reshape(-1)
+            if prior is not None:
+                # residual log(exp(dx) T T_pred^-1) ~ dx + log(T T_pred^-1): Jacobian I (first order)
+                H[np.diag_indices(6)] += prior.info
+                g += prior.info * se3_log(T @ invert_T(prior.T_cw_pred))
             try:
                 dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
             except np.linalg.LinAlgError:
@@ -145,7 +170,7 @@ def refine_pose(T_cw: np.ndarray, obs: Observations, K: np.ndarray, cfg: PoseCon
 
 
 def refine_best_start(starts: list[tuple[np.ndarray, np.ndarray | None]], obs: Observations, K: np.ndarray,
-                      cfg: PoseConfig) -> tuple[np.ndarray, np.ndarray]:
+                      cfg: PoseConfig, prior: MotionPrior | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Refine from every (T_cw (4,4), inliers (N,) bool or None) start; keep the most inliers.
 
     Why: EPnP-RANSAC scores hypotheses by reprojection alone at ransac_reproj_px, so a few
@@ -157,7 +182,7 @@ def refine_best_start(starts: list[tuple[np.ndarray, np.ndarray | None]], obs: O
     best: tuple[np.ndarray, np.ndarray] | None = None
     for T0, inl0 in starts:
         with np.errstate(all="ignore"):  # a diverged refinement is dropped below, not warned
-            T, inl = refine_pose(T0, obs, K, cfg, inl0)
+            T, inl = refine_pose(T0, obs, K, cfg, inl0, prior)
         if not np.isfinite(T).all():
             T, inl = T0, np.zeros(obs.p_w.shape[0], bool)  # no support: loses against any real start
         if best is None or int(inl.sum()) > int(best[1].sum()):

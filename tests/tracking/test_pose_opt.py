@@ -6,7 +6,7 @@ import numpy as np
 
 from rgs_edge.core.geometry import invert_T, make_T, project, rotation_angle_deg, so3_exp
 from rgs_edge.tracking.config import PoseConfig
-from rgs_edge.tracking.pose_opt import Observations, pnp_ransac, refine_best_start, refine_pose
+from rgs_edge.tracking.pose_opt import MotionPrior, Observations, pnp_ransac, refine_best_start, refine_pose
 
 K = np.array([[525.0, 0, 319.5], [0, 525.0, 239.5], [0, 0, 1]])
 
@@ -111,3 +111,46 @@ def test_non_finite_points_never_reach_pnp_and_nan_refinement_loses():
     bad_start = np.full((4, 4), np.nan)
     T_best, inl_best = refine_best_start([(bad_start, None), (T_cw, None)], obs, K, PoseConfig())
     assert np.isfinite(T_best).all() and inl_best.sum() > 0.9 * inl_best.size
+
+
+def _strip_scene(seed=0, n=120):
+    """The static scene reduced to a narrow vertical strip at one depth (a wall's corner between
+    two people): camera x-translation and y-rotation move its points almost alike."""
+    rng = np.random.default_rng(seed)
+    T_cw = make_T(so3_exp(np.array([0.05, -0.1, 0.02])), np.array([0.1, -0.05, 0.2]))
+    p_c = np.column_stack([rng.uniform(-0.08, 0.08, n), rng.uniform(-1, 1, n), rng.uniform(2.0, 2.1, n)])
+    uv, z = project(p_c, K)
+    uv = uv + rng.normal(0, 0.7, uv.shape)
+    depth = z * (1 + rng.normal(0, 0.003, n))
+    return T_cw, Observations((p_c - T_cw[:3, 3]) @ T_cw[:3, :3], uv, depth, np.ones(n))
+
+
+def test_motion_prior_holds_the_direction_a_narrow_strip_leaves_loose():
+    cfg = PoseConfig()
+    free, held = [], []
+    for seed in range(6):
+        T_true, obs = _strip_scene(seed)
+        T_pred = make_T(so3_exp(np.array([0.001, 0.0, 0.0])), np.array([0.002, 0.0, 0.0])) @ T_true
+        T_free, inl_free = refine_pose(T_pred, obs, K, cfg)
+        T_prior, inl_prior = refine_pose(T_pred, obs, K, cfg, prior=MotionPrior.of(T_pred, 0.02, 1.0))
+        free.append(_err(T_free, T_true)[0])
+        held.append(_err(T_prior, T_true)[0])
+        assert held[-1] < free[-1] and inl_prior.mean() > 0.95 and inl_free.mean() > 0.95  # both fit the data
+    # image noise alone slides the free solve along the loose direction (~2 cm); the prior holds it
+    assert np.mean(free) > 0.01 and np.mean(held) < 0.5 * np.mean(free), (free, held)
+
+
+def test_motion_prior_weighs_nothing_against_matches_spread_over_the_view():
+    T_true, obs, _ = _scene(seed=4, outliers=0.1)
+    T_pred = make_T(so3_exp(np.array([0.004, -0.003, 0.0])), np.array([0.01, -0.008, 0.005])) @ T_true
+    cfg = PoseConfig()
+    T_free, inl_free = refine_pose(T_pred, obs, K, cfg)
+    T_prior, inl_prior = refine_pose(T_pred, obs, K, cfg, prior=MotionPrior.of(T_pred, 0.02, 1.0))
+    d_m, d_deg = _err(T_free, T_prior)
+    assert d_m < 5e-4 and d_deg < 0.01
+    assert _err(T_prior, T_true)[0] < 0.005 and np.array_equal(inl_free, inl_prior)
+
+
+def test_motion_prior_of_converts_sigmas_to_information():
+    pr = MotionPrior.of(np.eye(4), 0.02, 1.0)
+    assert np.allclose(pr.info[:3], 1 / 0.02**2) and np.allclose(pr.info[3:], 1 / np.radians(1.0) ** 2)
