@@ -81,6 +81,9 @@ perception:
   # `rgs-edge bench tracker` prints the ATE and dynamic-pixel recall of these masks beside
   # ground-truth masks and no removal.
 tracker:
+  pose:
+    motion_prior_m: 0.02    # the constant-velocity prediction as a weak prior (pose_opt.MotionPrior)
+    motion_prior_deg: 1.0
   local_ba:
     # Offline on the CPU: local BA inline in the tracker thread, so a run is reproducible (same
     # sequence, same trajectory) and the ablation rows compare like with like. Only keyframe
