@@ -40,16 +40,17 @@ class Observations:
 
 @dataclass(frozen=True, slots=True)
 class MotionPrior:
-    """The motion model's pose T_cw_pred (4,4) and the information (6,) of the deviation twist
-    (rho m, phi rad) of T_cw against it: 1 / sigma^2 in chi-square units of the whitened residuals."""
+    """The motion model's pose, as its inverse T_wc_pred (4,4), and the information (6,) of the
+    deviation twist (rho m, phi rad) log(T_cw T_wc_pred) of a pose T_cw against it: 1 / sigma^2
+    in chi-square units of the whitened residuals."""
 
-    T_cw_pred: np.ndarray
+    T_wc_pred: np.ndarray
     info: np.ndarray
 
     @staticmethod
     def of(T_cw_pred: np.ndarray, sigma_m: float, sigma_deg: float) -> "MotionPrior":
         s = np.array([sigma_m] * 3 + [np.radians(sigma_deg)] * 3, np.float64)
-        return MotionPrior(T_cw_pred, 1.0 / (s * s))
+        return MotionPrior(invert_T(T_cw_pred), 1.0 / (s * s))
 
 
 def pnp_ransac(p_w: np.ndarray, uv: np.ndarray, K: np.ndarray, cfg: PoseConfig,
@@ -152,7 +153,7 @@ def refine_pose(T_cw: np.ndarray, obs: Observations, K: np.ndarray, cfg: PoseCon
             if prior is not None:
                 # residual log(exp(dx) T T_pred^-1) ~ dx + log(T T_pred^-1): Jacobian I (first order)
                 H[np.diag_indices(6)] += prior.info
-                g += prior.info * se3_log(T @ invert_T(prior.T_cw_pred))
+                g += prior.info * se3_log(T @ prior.T_wc_pred)
             try:
                 dx = -np.linalg.solve(H + 1e-9 * np.eye(6), g)
             except np.linalg.LinAlgError:
