@@ -43,6 +43,7 @@ from rgs_edge.perception.pose_feedback import PoseFeedback, predict_T_wc
 from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_mask, grid_intrinsics,
                                         mask_depth, propagate_coarse)
 from rgs_edge.perception.residual_regions import residual_region
+from rgs_edge.perception.still_blobs import StillBlobs
 from rgs_edge.perception.propagation import mask_flow, propagate_mask
 
 log = logging.getLogger(__name__)
@@ -97,6 +98,7 @@ class MaskScheduler:
         self._flow = RegionFlow(half=True) if cfg.propagate.flow and cfg.propagate.scale > 1 else None
         self._gray_s: tuple[int, np.ndarray] | None = None  # (frame_id, grid grey image) of the newest frame
         self._residual_regions: dict[int, np.ndarray] = {}  # tracked frame -> its residual region
+        self._still = StillBlobs(cfg.still) if cfg.still.enabled else None
         self.counts: Counter = Counter()
         self.last_ms: dict[str, float] = {}
 
@@ -127,7 +129,7 @@ class MaskScheduler:
         h, w = frame.depth_m.shape
         K = frame.intrinsics.K
         prev_raw = self._last_raw
-        detected = self._run_detector(frame, kf_req) if self.detector is not None else None
+        detected = self._run_detector(frame, kf_req, poses) if self.detector is not None else None
         if detected is not None and self.cfg.detect.memory and prev_raw is not None \
                 and prev_raw.frame_id < detected.frame_id and self._last is not None:
             # The previous raw detection, carried here, joins the new one, and the union is what
@@ -209,7 +211,7 @@ class MaskScheduler:
         """Detector protocol: the scheduler can stand where a raw detector is expected."""
         return self.mask_for(frame)
 
-    def _run_detector(self, frame: Frame, kf_req: bool) -> Mask | None:
+    def _run_detector(self, frame: Frame, kf_req: bool, poses: dict[int, np.ndarray]) -> Mask | None:
         last_id = self._last.frame_id if self._last is not None else None
         if self._pool is None:
             if not detection_due(frame.frame_id, last_id, self.cfg, kf_req):
@@ -217,6 +219,7 @@ class MaskScheduler:
             with span("perception.detect"):
                 mask = self._guarded(lambda: self.detector.detect(frame), frame)
             if mask is not None:
+                mask = self._spared(frame, mask, poses)
                 self._keep(frame, mask)
             return mask
         # Async: collect a finished detection (of an earlier frame), submit when due and idle.
@@ -226,6 +229,7 @@ class MaskScheduler:
             self._pending = None
             got = self._guarded(fut.result, f)
             if got is not None:
+                got = self._spared(f, got, poses)
                 self._keep(f, got)
         pending_id = self._pending[0].frame_id if self._pending is not None else None
         due = detection_due(frame.frame_id, pending_id if pending_id is not None else last_id,
@@ -233,6 +237,23 @@ class MaskScheduler:
         if self._pending is None and due:
             self._pending = (frame, self._pool.submit(self.detector.detect, frame))
         return got if got is not None and got.frame_id == frame.frame_id else None
+
+    def _spared(self, frame: Frame, mask: Mask, poses: dict[int, np.ndarray]) -> Mask:
+        """The detection without its blobs that never moved (perception.still; still_blobs.py).
+        Before the frame's pose is known (no tracked frame yet) the blobs are not followed."""
+        if self._still is None:
+            return mask
+        T_wc = predict_T_wc(poses, frame.frame_id)
+        if T_wc is None:
+            return mask
+        # The newest motion check (a frame or two old: close enough to tell a blob moves)
+        motion = self._motion_cache[1] if self._motion_cache is not None else None
+        with span("perception.still"):
+            dyn, n = self._still.spare(mask, frame.depth_m, frame.intrinsics.K, T_wc, frame.t_sensor_s, motion)
+        if n == 0:
+            return mask
+        self.counts["still_blobs_spared"] += n
+        return Mask(mask.frame_id, dyn, mask.detections, mask.source)
 
     def _guarded(self, call, frame: Frame) -> Mask | None:
         try:

@@ -257,6 +257,48 @@ class MotionConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class StillConfig:
+    """Class blobs that never move are spared (perception/still_blobs.py): the segmenter's
+    false positives on static objects (a table top, a coat over a chair)."""
+
+    enabled: bool = False
+    # A blob followed for at least min_s (sensor time) that never moved is taken out of the class
+    # mask. Moved: off_detections detections found less than min_overlap of the voxels (voxel_m)
+    # it filled when first seen still filled by it (or next to its voxels); the segmenter's blob
+    # on a static object flickers over its parts and is off now and then. A walking person
+    # leaves the first voxels for good within a second;
+    # one who walked and then stands still stays masked (their track moved).
+    min_s: float = 2.0
+    voxel_m: float = 0.1
+    min_overlap: float = 0.5
+    off_detections: int = 3
+    # A blob with this share of its pixels in the newest motion check's regions has moved (a box
+    # pushed slowly keeps to most of its first voxels for a while).
+    motion_share: float = 0.05
+    # Fewer voxels than this say nothing about a move (a sliver of a blob flickers by its own
+    # size): the first place of a track gathers voxels until it has them, and smaller blobs
+    # decide nothing.
+    min_voxels: int = 8
+    # A blob continues the track whose last place is nearest, within assoc_m (a walking person
+    # moves ~0.1 m between two detections); tracks unseen for forget_s are dropped.
+    assoc_m: float = 0.5
+    forget_s: float = 2.0
+    # Where a blob stands: the nearer half of its back-projected depth on every step-th pixel.
+    step: int = 4
+    # Only blobs the detector is unsure of are spared: their best detection's score (the
+    # segmenter's mean person probability over the blob, YOLO's confidence) at most max_score.
+    # On the generated rooms the segmenter scores its false positives 0.3-0.6 (median ~0.4) and
+    # people 0.85-0.95, partial people at the image edge from ~0.4; a person standing still is
+    # seen as well as one walking, and stays masked. 1 = any blob.
+    max_score: float = 0.7
+
+    def validate(self, path: str = "perception.still") -> None:
+        if self.assoc_m < self.voxel_m:
+            raise ConfigError(f"{path}.assoc_m ({self.assoc_m}) below voxel_m ({self.voxel_m}): a blob "
+                              f"would lose its track before it could count as moved")
+
+
+@dataclass(frozen=True, slots=True)
 class TrimConfig:
     """Class masks (detected and propagated) without the background past their outline
     (perception/masks.py trim_behind): the segmenter's soft edge, the dilation and the
@@ -354,6 +396,7 @@ class PerceptionConfig:
     motion: MotionConfig = MotionConfig()
     residual: ResidualConfig = ResidualConfig()
     trim: TrimConfig = TrimConfig()
+    still: StillConfig = StillConfig()
 
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_KEYS
 
