@@ -97,6 +97,7 @@ class MaskScheduler:
         self._motion_reject_logged = False
         self._flow = RegionFlow(half=True) if cfg.propagate.flow and cfg.propagate.scale > 1 else None
         self._gray_s: tuple[int, np.ndarray] | None = None  # (frame_id, grid grey image) of the newest frame
+        self._grays: dict[int, np.ndarray] = {}  # frame_id -> full-resolution grey image (_gray)
         self._residual_regions: dict[int, np.ndarray] = {}  # tracked frame -> its residual region
         self._still = StillBlobs(cfg.still) if cfg.still.enabled else None
         self.counts: Counter = Counter()
@@ -165,6 +166,8 @@ class MaskScheduler:
             with span("perception.residual"):
                 residual = self._residual(frame, poses, got.outliers_px, K)
         self._depths.append((frame.frame_id, frame.depth_m, frame.rgb))
+        kept = {f for f, _, _ in self._depths}
+        self._grays = {f: g for f, g in self._grays.items() if f in kept}
         t3 = time.perf_counter_ns()
         self.last_ms = {"detect": (t1 - t0) / 1e6, "propagate": (t2 - t1) / 1e6, "motion": (t3 - t2) / 1e6}
         if cls is None and motion is None and residual is None:
@@ -298,9 +301,18 @@ class MaskScheduler:
     def _grid_gray(self, frame: Frame) -> np.ndarray:
         """The frame's grey image on the propagation grid (computed once per frame)."""
         if self._gray_s is None or self._gray_s[0] != frame.frame_id:
-            gray = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+            gray = self._gray(frame.frame_id, frame.rgb)
             self._gray_s = (frame.frame_id, downscale_gray(gray, self.cfg.propagate.scale))
         return self._gray_s[1]
+
+    def _gray(self, frame_id: int, rgb: np.ndarray) -> np.ndarray:
+        """A frame's full-resolution grey image, converted once: the propagation grid takes it
+        on the frame itself, the motion check again when the frame is its newest tracked frame
+        or its reference. Kept for the frames the motion check keeps (self._depths)."""
+        gray = self._grays.get(frame_id)
+        if gray is None:
+            gray = self._grays[frame_id] = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        return gray
 
     def _propagate(self, last: _Detected, frame: Frame, poses: dict[int, np.ndarray], K: np.ndarray) -> Mask:
         age = frame.frame_id - last.frame_id
@@ -390,7 +402,7 @@ class MaskScheduler:
             R = refs[-1]
             T_ref_cur = invert_T(poses[R]) @ poses[L]
             flow = self.cfg.motion.flow_px > 0
-            gray = lambda f: cv2.cvtColor(rgbs[f], cv2.COLOR_RGB2GRAY) if flow else None
+            gray = lambda f: self._gray(f, rgbs[f]) if flow else None
             mov = motion_mask(depths[L], depths[R], T_ref_cur, K, self.cfg.motion.residual_m,
                               self.cfg.motion.min_region_px, self.cfg.motion.downscale,
                               self.cfg.motion.surface_fraction, gray_cur=gray(L), gray_ref=gray(R),
