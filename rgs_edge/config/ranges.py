@@ -19,9 +19,9 @@ RANGES: dict[str, dict[str, str]] = {
     "SourceConfig": {"max_assoc_dt_s": ">0", "max_depth_m": ">0", "synth_frames": ">=2", "synth_seed": ">=0"},
     "SessionConfig": {"cpu_threads": ">=0", "warmup_runs": ">=0"},
     "DetectConfig": {"dilate_px": ">=0", "memory_max_overlap": _UNIT, "flush_min_fraction": _UNIT, "flush_jump_m": ">0"},
-    "StillConfig": {"min_s": ">=0", "voxel_m": ">0", "min_overlap": _UNIT, "min_voxels": ">=1", "off_detections": ">=1",
-                    "motion_share": _UNIT,
-                    "assoc_m": ">0", "forget_s": ">0", "step": "[1,16]", "max_score": _UNIT},
+    "StillConfig": {
+        "min_s": ">=0", "voxel_m": ">0", "min_overlap": _UNIT, "min_voxels": ">=1", "off_detections": ">=1",
+        "motion_share": _UNIT, "assoc_m": ">0", "forget_s": ">0", "step": "[1,16]", "max_score": _UNIT},
     "TrimConfig": {"behind_m": ">=0", "band_px": ">=0", "inner_px": ">=0", "step": "[1,16]"},
     "SelfieConfig": {"threshold": _UNIT, "min_area_px": ">=0", "post_step": "[1,8]", "snap_fraction": _UNIT},
     "YoloConfig": {"score": _UNIT, "iou": _UNIT, "mask_threshold": _UNIT, "max_det": ">=1"},

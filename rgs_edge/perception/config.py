@@ -266,8 +266,8 @@ class StillConfig:
     # mask. Moved: off_detections detections found less than min_overlap of the voxels (voxel_m)
     # it filled when first seen still filled by it (or next to its voxels); the segmenter's blob
     # on a static object flickers over its parts and is off now and then. A walking person
-    # leaves the first voxels for good within a second;
-    # one who walked and then stands still stays masked (their track moved).
+    # leaves the first voxels for good within a second; one who walked and then stands still
+    # stays masked (their track moved).
     min_s: float = 2.0
     voxel_m: float = 0.1
     min_overlap: float = 0.5
@@ -287,9 +287,9 @@ class StillConfig:
     step: int = 4
     # Only blobs the detector is unsure of are spared: their best detection's score (the
     # segmenter's mean person probability over the blob, YOLO's confidence) at most max_score.
-    # On the generated rooms the segmenter scores its false positives 0.3-0.6 (median ~0.4) and
-    # people 0.85-0.95, partial people at the image edge from ~0.4; a person standing still is
-    # seen as well as one walking, and stays masked. 1 = any blob.
+    # The segmenter is far less sure of its false positives than of people (partial people at
+    # the image edge score lower, and they walk); a person standing still is seen as well as one
+    # walking, and stays masked. 1 = any blob.
     max_score: float = 0.7
 
     def validate(self, path: str = "perception.still") -> None:
