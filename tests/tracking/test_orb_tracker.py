@@ -154,3 +154,29 @@ def test_outliers_reported_with_residuals_and_more_on_unmasked_people(static_seq
     assert big.size == 0 or np.median(big) > 1.0
     n = lambda rs: np.mean([len(r.outliers_px) for r in rs[1:] if r.outliers_px is not None])
     assert n(res_p) > n(res_s)  # people moving through the map's points are rejected by the pose
+
+
+def test_motion_prior_reaches_the_refinement_and_keeps_accuracy(static_seq, people_seq, monkeypatch):
+    import rgs_edge.tracking.pose_opt as pose_opt
+
+    seen = []
+    refine = pose_opt.refine_pose
+
+    def spy(*args, **kwargs):
+        seen.append(args[5] if len(args) > 5 else kwargs.get("prior"))
+        return refine(*args, **kwargs)
+
+    monkeypatch.setattr(pose_opt, "refine_pose", spy)
+    base = TrackerConfig()
+    cfg = dataclasses.replace(base, pose=dataclasses.replace(base.pose, motion_prior_m=0.02, motion_prior_deg=1.0))
+    tr, res, ate = _run(static_seq, cfg)
+    assert all(r.state == TrackState.OK for r in res) and ate < 0.015
+    assert tr.counts()["pose_guard_rejections"] == 0
+    priors = [p for p in seen if p is not None]
+    assert priors and all(np.allclose(p.info[:3], 1 / 0.02**2) for p in priors)
+    assert seen.count(None) < len(seen) / 4  # only before a velocity exists, and relocalisation
+    _, res_p, ate_p = _run(people_seq, cfg)
+    assert all(r.state != TrackState.LOST for r in res_p) and ate_p < 0.02
+    seen.clear()
+    _run(static_seq)  # off by default: no prior anywhere
+    assert seen and all(p is None for p in seen)
