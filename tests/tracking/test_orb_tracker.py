@@ -168,7 +168,8 @@ def test_motion_prior_reaches_the_refinement_and_keeps_accuracy(static_seq, peop
 
     monkeypatch.setattr(pose_opt, "refine_pose", spy)
     base = TrackerConfig()
-    cfg = dataclasses.replace(base, pose=dataclasses.replace(base.pose, motion_prior_m=0.02, motion_prior_deg=1.0))
+    prior_on = dataclasses.replace(base.pose, motion_prior_m=0.02, motion_prior_deg=1.0)
+    cfg = dataclasses.replace(base, pose=prior_on)
     tr, res, ate = _run(static_seq, cfg)
     assert all(r.state == TrackState.OK for r in res) and ate < 0.015
     assert tr.counts()["pose_guard_rejections"] == 0
