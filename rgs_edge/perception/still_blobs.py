@@ -74,17 +74,27 @@ def voxel_keys(p_w: np.ndarray, voxel_m: float, neighbours: bool = False) -> np.
     (with neighbours: and of the 26 voxels around each)."""
     check_array("still points", p_w, (None, 3))
     keys = np.unique(_pack(np.floor(p_w / voxel_m).astype(np.int64)))  # first: points share voxels
-    if not neighbours:
-        return keys
+    return with_neighbours(keys) if neighbours else keys
+
+
+def with_neighbours(keys: np.ndarray) -> np.ndarray:
+    """Sorted unique voxel keys -> those voxels and the 26 around each (sorted, unique)."""
     return np.unique(_pack((_unpack(keys)[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 3)))
 
 
 def still_filled(anchor_keys: np.ndarray, p_w: np.ndarray, voxel_m: float) -> float:
     """Share of the voxels anchor_keys (sorted, voxel_keys) that the points (N,3) fill or
     neighbour; 0 without points."""
-    if p_w.shape[0] == 0 or anchor_keys.size == 0:
+    if p_w.shape[0] == 0:
         return 0.0
-    return float(np.isin(anchor_keys, voxel_keys(p_w, voxel_m, neighbours=True), assume_unique=True).mean())
+    return _filled(anchor_keys, voxel_keys(p_w, voxel_m))
+
+
+def _filled(anchor_keys: np.ndarray, keys: np.ndarray) -> float:
+    """still_filled on the blob's own voxel keys (sorted, unique; none: 0)."""
+    if keys.size == 0 or anchor_keys.size == 0:
+        return 0.0
+    return float(np.isin(anchor_keys, with_neighbours(keys), assume_unique=True).mean())
 
 
 def blob_points_w(dynamic: np.ndarray, depth_m: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
@@ -176,14 +186,15 @@ def associate(tracks: list[StillTrack], points_w: list[np.ndarray], t_s: float,
             slot[b] = len(out) - 1
             continue
         t = out[slot[b]]
-        keys = voxel_keys(points_w[b], cfg.voxel_m)
         anchor, n_off = t.anchor_keys, t.n_off
-        if not t.moved and anchor.size < cfg.min_voxels:
-            # Too few voxels to tell a move from the segmenter's flicker (a blob first seen as a
-            # sliver): the first place grows with what the track shows until it has enough.
-            anchor = np.union1d(anchor, keys)
-        elif not t.moved and keys.size >= cfg.min_voxels:
-            n_off += still_filled(anchor, points_w[b], cfg.voxel_m) < cfg.min_overlap
+        if not t.moved:  # a moved track stays moved: nothing left to decide
+            keys = voxel_keys(points_w[b], cfg.voxel_m)
+            if anchor.size < cfg.min_voxels:
+                # Too few voxels to tell a move from the segmenter's flicker (a blob first seen as
+                # a sliver): the first place grows with what the track shows until it has enough.
+                anchor = np.union1d(anchor, keys)
+            elif keys.size >= cfg.min_voxels:
+                n_off += _filled(anchor, keys) < cfg.min_overlap
         out[slot[b]] = replace(t, anchor_keys=anchor, last_w=c, t_last_s=t_s, n_off=n_off,
                                moved=t.moved or n_off >= cfg.off_detections or seen_moving)
     return out, slot
