@@ -44,6 +44,7 @@ from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_ma
                                         mask_depth, propagate_coarse)
 from rgs_edge.perception.residual_regions import residual_region
 from rgs_edge.perception.still_blobs import StillBlobs
+from rgs_edge.perception.surfaces import surface_segments
 from rgs_edge.perception.propagation import mask_flow, propagate_mask
 
 log = logging.getLogger(__name__)
@@ -89,6 +90,9 @@ class MaskScheduler:
         # Motion check: (frame_id, depth_m, rgb) of the newest frames (references, no copies).
         self._depths: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=_DEPTHS_KEPT)
         self._motion_cache: tuple[int, np.ndarray] | None = None
+        # ... and that check on the propagation grid (the check's mask, its grid mask and mask
+        # depth), kept for the frames it is carried to (offline two: it runs every 2nd frame)
+        self._motion_coarse: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._motion_deferred = False  # the last due motion check waited for a detection frame
         self._pending: tuple[Frame, Future] | None = None
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="rgs-detector") \
@@ -107,6 +111,9 @@ class MaskScheduler:
     def warmup(self) -> None:
         if self.detector is not None:
             self.detector.warmup()
+        # The surface segmentation's kernel (motion check and snap) loads, or on first use
+        # compiles, here rather than on the first frame with a person.
+        surface_segments(np.ones((16, 16), np.float32), np.eye(3))
 
     def close(self) -> None:
         """Ends any wait for poses and the async detector's worker (not the detector itself)."""
@@ -419,6 +426,11 @@ class MaskScheduler:
         T = invert_T(poses[L]) @ T_wc_cur if T_wc_cur is not None else np.eye(4)
         s = self.cfg.propagate.scale
         if s > 1:
-            return propagate_coarse(downscale_mask(mov, s), mask_depth(depths[L], mov, s), T,
-                                    grid_intrinsics(K, s), mov.shape, s, frame.frame_id).dynamic
+            if self._motion_coarse is None or self._motion_coarse[0] is not mov:
+                mov_s, depth_s = downscale_mask(mov, s), mask_depth(depths[L], mov, s)
+                mov_s.flags.writeable = depth_s.flags.writeable = False  # shared by two frames
+                self._motion_coarse = (mov, mov_s, depth_s)
+            _, mov_s, depth_s = self._motion_coarse
+            return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s,
+                                    frame.frame_id).dynamic
         return propagate_mask(Mask(L, mov), depths[L], T, K, frame.frame_id).dynamic

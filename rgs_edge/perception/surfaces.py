@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array
+from rgs_edge.perception.surface_kernels import surface_edges
 
 
 def surface_segments(depth_m: np.ndarray, K: np.ndarray, rel_jump: float = 0.03,
@@ -25,35 +26,15 @@ def surface_segments(depth_m: np.ndarray, K: np.ndarray, rel_jump: float = 0.03,
     h, w = depth_m.shape
     d = depth_m
     # The back-projected points, one plane per coordinate (x = a(u) z, y = b(v) z), each
-    # smoothed: normals from raw sensor depth are too noisy. Per-plane maths: numpy's
-    # reductions over a last axis of 3, and stacking and splitting the planes, cost more.
+    # smoothed: normals from raw sensor depth are too noisy.
     a = (np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / np.float32(K[0, 0])
     b = ((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / np.float32(K[1, 1]))[:, None]
     X, Y, Z = (cv2.GaussianBlur(A, (5, 5), 0) for A in (a * d, b * d, d))
-
-    def grad(A: np.ndarray, axis: int) -> np.ndarray:  # central difference, 0 on the border
-        g = np.zeros((h, w), np.float32)
-        if axis == 1:
-            np.subtract(A[:, 2:], A[:, :-2], out=g[:, 1:-1])
-        else:
-            np.subtract(A[2:], A[:-2], out=g[1:-1])
-        return g
-
-    dx = [grad(A, 1) for A in (X, Y, Z)]
-    dy = [grad(A, 0) for A in (X, Y, Z)]
-    nx = dx[1] * dy[2] - dx[2] * dy[1]
-    ny = dx[2] * dy[0] - dx[0] * dy[2]
-    nz = dx[0] * dy[1] - dx[1] * dy[0]
-    inv = 1.0 / (np.sqrt(nx * nx + ny * ny + nz * nz) + np.float32(1e-9))
-    nx, ny, nz = nx * inv, ny * inv, nz * inv
-    edge = d <= 0
-    zr = np.maximum(d, 0.1)
-    edge[:, 1:] |= np.abs(d[:, 1:] - d[:, :-1]) > rel_jump * zr[:, 1:]
-    edge[1:] |= np.abs(d[1:] - d[:-1]) > rel_jump * zr[1:]
-    edge[:, 1:] |= nx[:, 1:] * nx[:, :-1] + ny[:, 1:] * ny[:, :-1] + nz[:, 1:] * nz[:, :-1] < normal_cos
-    edge[1:] |= nx[1:] * nx[:-1] + ny[1:] * ny[:-1] + nz[1:] * nz[:-1] < normal_cos
-    edge = cv2.dilate(edge.view(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    n_lab, lab = cv2.connectedComponents((~edge).view(np.uint8), connectivity=4)
+    # Central differences (0 on the border), normals as the cross product of the two
+    # tangents, and edges where neighbouring normals or depths disagree: one kernel pass.
+    edge = surface_edges(X, Y, Z, np.ascontiguousarray(d), np.float32(rel_jump), np.float32(normal_cos))
+    edge = cv2.dilate(edge, np.ones((3, 3), np.uint8))
+    n_lab, lab = cv2.connectedComponents(np.uint8(1) - edge, connectivity=4)
     return lab.astype(np.int32), n_lab - 1
 
 

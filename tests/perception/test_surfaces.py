@@ -74,3 +74,54 @@ def test_selfie_blob_snaps_to_the_body_it_mostly_covers():
     assert len(dets) == 1 and dets[0].box_xyxy[2] >= cols[-1] - 4  # the box grows with the mask
     with pytest.raises(ValueError, match="intrinsics"):
         selfie_postprocess(prob, lb, depth, snap)
+
+
+def _numpy_surface_edges(X, Y, Z, d, rel_jump, normal_cos):
+    """The surface edges written plainly in numpy (float32 throughout): what the kernel computes."""
+    def grad(A, axis):
+        g = np.zeros_like(A)
+        if axis == 1:
+            g[:, 1:-1] = A[:, 2:] - A[:, :-2]
+        else:
+            g[1:-1] = A[2:] - A[:-2]
+        return g
+    dx, dy = [grad(A, 1) for A in (X, Y, Z)], [grad(A, 0) for A in (X, Y, Z)]
+    n = [dx[1] * dy[2] - dx[2] * dy[1], dx[2] * dy[0] - dx[0] * dy[2], dx[0] * dy[1] - dx[1] * dy[0]]
+    inv = np.float32(1.0) / (np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) + np.float32(1e-9))
+    n = [c * inv for c in n]
+    tol = np.float32(rel_jump) * np.maximum(d, np.float32(0.1))
+    edge = d <= 0
+    edge[:, 1:] |= np.abs(d[:, 1:] - d[:, :-1]) > tol[:, 1:]
+    edge[1:] |= np.abs(d[1:] - d[:-1]) > tol[1:]
+    edge[:, 1:] |= n[0][:, 1:] * n[0][:, :-1] + n[1][:, 1:] * n[1][:, :-1] + n[2][:, 1:] * n[2][:, :-1] \
+        < np.float32(normal_cos)
+    edge[1:] |= n[0][1:] * n[0][:-1] + n[1][1:] * n[1][:-1] + n[2][1:] * n[2][:-1] < np.float32(normal_cos)
+    return edge
+
+
+@pytest.mark.parametrize("case", ["scene", "wavy", "holes_and_nan", "tiny"])
+def test_surface_edges_kernel_matches_the_numpy_formulation_bit_for_bit(case):
+    from rgs_edge.perception.surface_kernels import surface_edges
+
+    rng = np.random.default_rng(7)
+    if case == "scene":
+        d, _ = _box_scene()
+    elif case == "tiny":
+        d = rng.uniform(0.5, 4.0, (3, 2)).astype(np.float32)
+    else:  # a wavy surface with a step and sensor noise: creases, jumps and smooth parts
+        yy, xx = np.mgrid[0:47, 0:61].astype(np.float32)
+        d = (2 + 0.5 * np.sin(xx / 5) * np.cos(yy / 4) + 0.8 * (xx > 30)).astype(np.float32)
+        d += rng.normal(0, 5e-4, d.shape).astype(np.float32)
+        if case == "holes_and_nan":
+            d[rng.random(d.shape) < 0.1] = 0
+            d[rng.random(d.shape) < 0.03] = np.nan
+    h, w = d.shape
+    a = (np.arange(w, dtype=np.float32) - np.float32(w / 2))[None] / np.float32(50)
+    b = (np.arange(h, dtype=np.float32) - np.float32(h / 2))[:, None] / np.float32(50)
+    X, Y, Z = (cv2.GaussianBlur(A.astype(np.float32), (5, 5), 0) for A in (a * d, b * d, d))
+    got = surface_edges(X, Y, Z, d, np.float32(0.03), np.float32(0.9))
+    want = _numpy_surface_edges(X, Y, Z, d, 0.03, 0.9)
+    assert got.dtype == np.uint8 and got.shape == d.shape
+    if case != "tiny":  # edges and surfaces both present: the comparison says something
+        assert 0.05 < want.mean() < 0.95
+    np.testing.assert_array_equal(got.view(bool), want)
