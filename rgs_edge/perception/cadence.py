@@ -111,9 +111,12 @@ class MaskScheduler:
     def warmup(self) -> None:
         if self.detector is not None:
             self.detector.warmup()
-        # The surface segmentation's kernel (motion check and snap) loads, or on first use
-        # compiles, here rather than on the first frame with a person.
-        surface_segments(np.ones((16, 16), np.float32), np.eye(3))
+        # The numba kernels of the surface segmentation (snap, motion check) and of the motion
+        # check load, or on first use compile, here rather than on the first frames.
+        d, g = np.ones((24, 32), np.float32), np.zeros((24, 32), np.uint8)
+        surface_segments(d, np.eye(3))
+        motion_mask(d, d, np.eye(4), np.array([[30.0, 0, 16], [0, 30, 12], [0, 0, 1]]), 0.1, 1,
+                    gray_cur=g, gray_ref=g, flow_px=1.0, flow_fb_px=0.5)
 
     def close(self) -> None:
         """Ends any wait for poses and the async detector's worker (not the detector itself)."""

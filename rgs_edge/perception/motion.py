@@ -17,6 +17,7 @@ import numpy as np
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.perception.masks import components
 from rgs_edge.perception.motion_flow import flow_moving, flow_residual_px
+from rgs_edge.perception.motion_kernels import depth_lookup_residual
 from rgs_edge.perception.surfaces import grow_to_surfaces, surface_segments
 from rgs_edge.perception.warp import project_depth_dense
 
@@ -29,17 +30,12 @@ def depth_residual(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: 
     proj: warp.project_depth_dense(depth_cur_m, T_ref_cur, K) when the caller has it already."""
     check_array("depth_cur_m", depth_cur_m, (None, None), np.float32)
     check_image_pair("motion depth cur/ref", depth_cur_m, depth_ref_m)
-    h, w = depth_cur_m.shape
     u, v, z = proj if proj is not None else project_depth_dense(depth_cur_m, T_ref_cur, K)
-    ui, vi = np.rint(u), np.rint(v)
-    with np.errstate(invalid="ignore"):  # NaN (no depth) compares False: not ok
-        ok = (z > 1e-6) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
     # Nearest valid reference surface around each pixel: invalid (0) never wins the min.
     ref = np.where(depth_ref_m > 0, depth_ref_m, np.float32(np.inf)).astype(np.float32, copy=False)
     ref_near = cv2.erode(ref, np.ones((3, 3), np.uint8))
-    zr = ref_near.ravel().take(np.where(ok, vi * w + ui, 0).astype(np.intp))
-    ok &= np.isfinite(zr)
-    return np.where(ok, zr - z, np.nan).astype(np.float32)
+    # ref_near at the rounded projection minus z (motion_kernels.depth_lookup_residual)
+    return depth_lookup_residual(u, v, z, ref_near)
 
 
 def moving_pixels(residual_m: np.ndarray, depth_cur_m: np.ndarray, thr_m: float) -> np.ndarray:

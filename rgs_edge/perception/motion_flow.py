@@ -22,6 +22,7 @@ import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.perception.dis_flow import dis_calc
+from rgs_edge.perception.motion_kernels import flow_residual
 from rgs_edge.perception.warp import project_depth_dense
 
 # Residuals (px at the check's resolution) that a small pose error explains; only these enter
@@ -106,27 +107,14 @@ def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np
     check_image_pair("flow gray/depth", gray_cur, depth_cur_m)
     check_array("flow depth_cur_m", depth_cur_m, (None, None), np.float32)
     obs = dense_flow(gray_cur, gray_ref, preset)
-    h, w = depth_cur_m.shape
     u, v, z = proj if proj is not None else project_depth_dense(depth_cur_m, T_ref_cur, K)
-    # Observed minus predicted flow per component (predicted_flow's maths without its (H,W,2)
-    # array and NaN fill: this runs on every motion check)
-    xx, yy = _pixel_grid(h, w)
-    rx = (obs[..., 0] + xx) - u
-    ry = (obs[..., 1] + yy) - v
-    with np.errstate(invalid="ignore"):  # NaN (no depth) compares False: not ok
-        ok = (z > 1e-6) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-    ok &= textured(gray_cur, min_eig)
+    ok = textured(gray_cur, min_eig)
     if fb_max_px > 0:
-        with np.errstate(invalid="ignore"):
-            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= fb_max_px
-    mag = _norm(rx, ry)
-    if debias:
-        small = ok & (mag < DEBIAS_MAX_PX)  # NaN compares False
-        if np.count_nonzero(small) > 100:
-            mag = _norm(rx - np.median(rx[small]), ry - np.median(ry[small]))
-    mag = mag.astype(np.float32)
-    mag[~ok] = np.nan
-    return mag
+        with np.errstate(invalid="ignore"):  # NaN (left the image) compares False
+            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= np.float32(fb_max_px)
+    # Observed minus predicted flow, the decidable pixels (depth, in view) and the debias median
+    # in one pass (motion_kernels.flow_residual)
+    return flow_residual(obs, u, v, z, ok, DEBIAS_MAX_PX, 100, debias)
 
 
 def flow_moving(residual_px: np.ndarray, thr_px: float, window_px: int = 9,

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from rgs_edge.core.checks import check_array
+from rgs_edge.perception.motion_kernels import project_dense
 
 
 def backproject(depth_m: np.ndarray, K: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -35,19 +36,15 @@ def project_depth_dense(depth_m: np.ndarray, T_dst_src: np.ndarray, K: np.ndarra
     """Every pixel of depth_m (H,W) of camera src into camera dst (same K) -> (u, v, z), each
     (H,W) float64, NaN where the depth is invalid (<= 0). Per-pixel images instead of index
     lists: the motion tests then read and write them whole, without gathers and scatters (on
-    the check's 214x160 grid those cost more than the projection itself)."""
+    the check's 214x160 grid those cost more than the projection itself). One kernel pass
+    (motion_kernels.project_dense): x = (j - cx) / fx * z, y likewise, then R (x, y, z) + t
+    and the pinhole, in float64."""
     check_array("project depth_m", depth_m, (None, None), np.float32)
     check_array("T_dst_src", T_dst_src, (4, 4))
-    h, w = depth_m.shape
-    z = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
-    x = (np.arange(w, dtype=np.float64) - K[0, 2]) / K[0, 0] * z
-    y = (np.arange(h, dtype=np.float64)[:, None] - K[1, 2]) / K[1, 1] * z
     R, t = T_dst_src[:3, :3], T_dst_src[:3, 3]
-    zd = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * (R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]) / zd + K[0, 2]
-        v = K[1, 1] * (R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]) / zd + K[1, 2]
-    return u, v, zd
+    return project_dense(np.ascontiguousarray(depth_m), np.ascontiguousarray(R, np.float64),
+                         np.ascontiguousarray(t, np.float64), float(K[0, 0]), float(K[1, 1]),
+                         float(K[0, 2]), float(K[1, 2]))
 
 
 def splat_zbuffer(u: np.ndarray, v: np.ndarray, z: np.ndarray, h: int, w: int
