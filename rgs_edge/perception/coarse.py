@@ -133,12 +133,13 @@ class RegionFlow:
     """Median optical flow of each mask region, on the grid, inside the mask's box + margin.
 
     DIS flow (OpenCV) of the box only; the median over each region is robust to the textureless
-    interior where per-pixel flow is unreliable. The DIS object is reused between calls (one
-    owner thread: the perception stage)."""
+    interior where per-pixel flow is unreliable. Each call creates its own DIS object (~0.06 ms):
+    one reused across calls carries state from the previous box into the next (its flow then
+    depends on the calls before) and took longer on boxes whose size changes from call to call."""
 
     def __init__(self, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST, margin_cells: int = 8,
                  half: bool = False):
-        self._dis = cv2.DISOpticalFlow_create(preset)
+        self.preset = preset
         self.margin_cells = int(margin_cells)
         self.half = bool(half)
 
@@ -159,13 +160,14 @@ class RegionFlow:
         if min(y1 - y0, x1 - x0) < (2 * MIN_SIDE_PX if self.half else MIN_SIDE_PX):
             return RegionShifts(lab, shifts, np.zeros(n, bool))
         a, b = gray_prev[y0:y1, x0:x1], gray_cur[y0:y1, x0:x1]
-        if self.half:  # flow on half the grid: a region's median shift needs no finer field
+        if self.half:  # flow on half the grid (a median shift needs no finer field; not faster)
             bh, bw = a.shape
             a = cv2.resize(a, ((bw + 1) // 2, (bh + 1) // 2), interpolation=cv2.INTER_AREA)
             b = cv2.resize(b, ((bw + 1) // 2, (bh + 1) // 2), interpolation=cv2.INTER_AREA)
-            flow = 2.0 * cv2.resize(dis_calc(self._dis, a, b), (bw, bh), interpolation=cv2.INTER_NEAREST)
+            flow = 2.0 * cv2.resize(dis_calc(cv2.DISOpticalFlow_create(self.preset), a, b), (bw, bh),
+                                    interpolation=cv2.INTER_NEAREST)
         else:
-            flow = dis_calc(self._dis, a, b)
+            flow = dis_calc(cv2.DISOpticalFlow_create(self.preset), a, b)
         sub = lab[y0:y1, x0:x1]
         for i in range(1, n):
             sel = sub == i
