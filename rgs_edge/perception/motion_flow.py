@@ -29,6 +29,8 @@ from rgs_edge.perception.warp import project_depth_dense
 # the debias median. A larger uniform shift is a tracking failure, not something to correct
 # (and the scheduler's perception.motion.max_fraction guard drops what it flags).
 DEBIAS_MAX_PX = 3.0
+# ... and the median is taken only over more of them than this (fewer say nothing of the pose)
+DEBIAS_MIN_PIXELS = 100
 
 
 DIS_PRESETS = {"fast": cv2.DISOPTICAL_FLOW_PRESET_FAST, "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
@@ -114,7 +116,7 @@ def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np
             ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= np.float32(fb_max_px)
     # Observed minus predicted flow, the decidable pixels (depth, in view) and the debias median
     # in one pass (motion_kernels.flow_residual)
-    return flow_residual(obs, u, v, z, ok, DEBIAS_MAX_PX, 100, debias)
+    return flow_residual(obs, u, v, z, ok, DEBIAS_MAX_PX, DEBIAS_MIN_PIXELS, debias)
 
 
 def flow_moving(residual_px: np.ndarray, thr_px: float, window_px: int = 9,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rgs_edge.core.geometry import make_T, so3_exp
-from rgs_edge.perception.motion_flow import DEBIAS_MAX_PX
+from rgs_edge.perception.motion_flow import DEBIAS_MAX_PX, DEBIAS_MIN_PIXELS
 from rgs_edge.perception.motion_kernels import depth_lookup_residual, flow_residual, project_dense
 
 K = np.array([[180.0, 0, 106.5], [0, 180.0, 79.5], [0, 0, 1]])
@@ -45,7 +45,7 @@ def _np_flow_residual(obs, u, v, z, ok_in, debias):
     mag = np.sqrt(rx * rx + ry * ry)
     if debias:
         small = ok & (mag < DEBIAS_MAX_PX)
-        if np.count_nonzero(small) > 100:
+        if np.count_nonzero(small) > DEBIAS_MIN_PIXELS:
             mx, my = rx - np.median(rx[small]), ry - np.median(ry[small])
             mag = np.sqrt(mx * mx + my * my)
     mag = mag.astype(np.float32)
@@ -100,11 +100,11 @@ def test_flow_residual_matches_numpy(seed, debias):
     obs = np.nan_to_num(obs) + rng.normal(0, 0.2, obs.shape).astype(np.float32)
     obs[10:30, 20:40] += 6.0
     ok_in = rng.random((h, w)) > 0.2
-    got = flow_residual(obs, u, v, z, ok_in, DEBIAS_MAX_PX, 100, debias)
+    got = flow_residual(obs, u, v, z, ok_in, DEBIAS_MAX_PX, DEBIAS_MIN_PIXELS, debias)
     want = _np_flow_residual(obs, u, v, z, ok_in, debias)
     assert np.isfinite(want).mean() > 0.3
     np.testing.assert_array_equal(got, want)
-    # fewer than 101 small residuals: no debias, as in numpy
+    # no more than DEBIAS_MIN_PIXELS small residuals: no debias, as in numpy
     few = ok_in & (np.arange(h * w).reshape(h, w) < 80)
-    np.testing.assert_array_equal(flow_residual(obs, u, v, z, few, DEBIAS_MAX_PX, 100, True),
+    np.testing.assert_array_equal(flow_residual(obs, u, v, z, few, DEBIAS_MAX_PX, DEBIAS_MIN_PIXELS, True),
                                   _np_flow_residual(obs, u, v, z, few, True))
