@@ -37,16 +37,17 @@ def test_rows_write_to_distinct_folders_and_off_rows_track_masked():
 # run_and_score's figures per row at 09bf4ba (see conftest.py) on the generated people sequence
 # of conftest.GEN, the cpu profile with conftest.MAPPER_SETS; the selfie rows re-recorded at
 # af25a8d (main just before the move, the cpu profile of 45a46e8 frozen in golden_cpu.yaml:
-# perception changed in between).
+# perception changed in between), their ATE and IoU again at de7a6dd (the mask regions' flow on
+# the whole grid box).
 GOLDEN = {
     "no removal": dict(ate_rmse_cm=0.4468714601689672, n_matched=30, frames_tracked=30, frames_lost=0, keyframes=2,
                        recall_pooled=0.0, recall_per_frame=0.0, iou_pooled=0.0, frames_with_dynamic=30),
-    "removal (selfie), no restoration": dict(ate_rmse_cm=1.3430493638032142, n_matched=30, frames_tracked=30,
+    "removal (selfie), no restoration": dict(ate_rmse_cm=1.3447381659960753, n_matched=30, frames_tracked=30,
                                              frames_lost=0, keyframes=3, recall_pooled=1.0, recall_per_frame=1.0,
-                                             iou_pooled=0.4969867933589221, frames_with_dynamic=30),
+                                             iou_pooled=0.4975973147369859, frames_with_dynamic=30),
     "full: removal + restoration, tracker on masked": dict(
-        ate_rmse_cm=1.3430493638032142, n_matched=30, frames_tracked=30, frames_lost=0, keyframes=3,
-        recall_pooled=1.0, recall_per_frame=1.0, iou_pooled=0.4969867933589221, frames_with_dynamic=30),
+        ate_rmse_cm=1.3447381659960753, n_matched=30, frames_tracked=30, frames_lost=0, keyframes=3,
+        recall_pooled=1.0, recall_per_frame=1.0, iou_pooled=0.4975973147369859, frames_with_dynamic=30),
     # Not reproducible before the move either (2.449 cm, then 3.277 cm on the same inputs): what the
     # tracker gets depends on which restored keyframes the restoration thread has finished.
     "full: removal + restoration, tracker on restored": None,
@@ -68,7 +69,7 @@ def test_bench_ablation_matches_golden(golden_root, tmp_path):
             assert score.masks.recall_pooled == 1.0 and score.n_matched >= 29, label  # 1 frame lost in one run
         else:
             check_run(score, GOLDEN[label], label)
-    assert "1.343" in format_ablation(res) and (tmp_path / "ablation.json").is_file()
+    assert "1.345" in format_ablation(res) and (tmp_path / "ablation.json").is_file()
 
 
 def test_bench_ablation_refuses_a_live_source(tmp_path):

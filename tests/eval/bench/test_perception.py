@@ -70,15 +70,16 @@ NAN = float("nan")  # no propagated frame at every_1
 # profile, its restoration enabled (timings left out, "n" = how many calls were timed): recorded
 # at 09bf4ba (see tests/eval/bench/conftest.py), the IoUs re-recorded at af25a8d (main just
 # before the move, the cpu profile of 45a46e8 frozen in golden_cpu.yaml: perception changed in
-# between; recall, counts and restoration are the same).
+# between; recall, counts and restoration are the same), and again at de7a6dd (the mask regions'
+# flow on the whole grid box; every_1 has no propagated frame and is the same).
 GOLDEN_CADENCE = {
     "every_1": dict(frames_scored=30, iou=0.5395835735375092, recall=1.0, iou_propagated=NAN,
                     recall_propagated=NAN, detect_n=30, propagate_n=0, motion_n=30),
-    "every_2": dict(frames_scored=30, iou=0.5065482491359482, recall=1.0, iou_propagated=0.4889277006196071,
+    "every_2": dict(frames_scored=30, iou=0.5070109666961704, recall=1.0, iou_propagated=0.4893706937045389,
                     recall_propagated=1.0, detect_n=15, propagate_n=15, motion_n=30),
-    "every_5": dict(frames_scored=30, iou=0.4613245265239392, recall=1.0, iou_propagated=0.45116184190356207,
+    "every_5": dict(frames_scored=30, iou=0.4611279842249827, recall=1.0, iou_propagated=0.4509227768678364,
                     recall_propagated=1.0, detect_n=6, propagate_n=24, motion_n=30),
-    "every_10": dict(frames_scored=30, iou=0.4298130132489399, recall=1.0, iou_propagated=0.42341363896078005,
+    "every_10": dict(frames_scored=30, iou=0.4285050126920367, recall=1.0, iou_propagated=0.42213372451072384,
                      recall_propagated=1.0, detect_n=3, propagate_n=27, motion_n=30),
 }
 GOLDEN_RESTORATION = dict(keyframes=3, method="temporal_telea", temporal_fraction=0.03755795981452859, timed=3)
@@ -90,7 +91,7 @@ GOLDEN_TUM_PERSON = {  # IoU, recall on the real TUM frame (needs ../shared)
 # bench/perception_integration.py `sweep` (the profile's own cadence, every 2nd frame): the figures
 # its scorer added, now in every cadence row of bench perception (its IoU was every_2's at 09bf4ba
 # and 45a46e8; its pooled precision, 0.529 and 0.502 there, is not compared: not recorded at af25a8d).
-GOLDEN_SWEEP = dict(recall_pooled=1.0, recall_min=1.0, iou=0.5065482491359482)
+GOLDEN_SWEEP = dict(recall_pooled=1.0, recall_min=1.0, iou=0.5070109666961704)
 # perception.bench.bench_motion at 09bf4ba on the generated box sequence of conftest.GEN.
 GOLDEN_MOTION_BOX = dict(frames=30, frames_scored=30, recall=0.0, iou=0.0, false_positive_fraction=0.0,
                          false_positive_fraction_p95=0.0, flow_px=0.0, motion_n=30)

@@ -119,8 +119,9 @@ def test_run_kinds_set_what_they_say():
 # people sequence of conftest.GEN, golden_cpu.yaml with profiling.plots=false: (frames, dropped,
 # ATE cm, recall pooled) per run; timings not compared. Recorded at 45a46e8 (ATE 2.070 cm, the
 # own-perception tracker row's figure then); the ATE is the own-perception row's at af25a8d
-# (perception changed in between; test_tracker.py), the rest unchanged.
-GOLDEN_RUNS = {"off": (30, 0, 1.3430493638032142, 1.0)}
+# (perception changed in between; test_tracker.py), and again at de7a6dd (the mask regions' flow
+# on the whole grid box), the rest unchanged.
+GOLDEN_RUNS = {"off": (30, 0, 1.3447381659960753, 1.0)}
 
 
 def test_bench_pipeline_matches_golden(golden_root, tmp_path):

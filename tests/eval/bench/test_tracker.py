@@ -15,7 +15,8 @@ from tests.eval.bench.conftest import GEN, check_run, thin_groundtruth
 # eval.runs.run_and_score's figures per row at 09bf4ba on the static and people sequences of
 # conftest.GEN, cpu profile (the rows of `rgs-edge bench tracker`); the own-perception row
 # re-recorded at af25a8d (main just before the move, with the cpu profile of 45a46e8 frozen in
-# golden_cpu.yaml: perception changed in between; the other rows are the same).
+# golden_cpu.yaml: perception changed in between; the other rows are the same), and its ATE and
+# IoU again at de7a6dd (the mask regions' flow on the whole grid box: masks a little different).
 ROWS = {
     ("static", "no masks"): dict(ate_rmse_cm=0.3678177990285278, n_matched=30, frames_tracked=30, frames_lost=0,
                                  keyframes=2),
@@ -25,15 +26,15 @@ ROWS = {
     ("people", "no masks"): dict(ate_rmse_cm=0.4468714601689672, n_matched=30, frames_tracked=30, frames_lost=0,
                                  keyframes=2, recall_pooled=0.0, recall_per_frame=0.0, iou_pooled=0.0,
                                  frames_with_dynamic=30),
-    ("people", "own perception (selfie)"): dict(ate_rmse_cm=1.3430493638032142, n_matched=30, frames_tracked=30,
+    ("people", "own perception (selfie)"): dict(ate_rmse_cm=1.3447381659960753, n_matched=30, frames_tracked=30,
                                                 frames_lost=0, keyframes=3, recall_pooled=1.0, recall_per_frame=1.0,
-                                                iou_pooled=0.4969867933589221, frames_with_dynamic=30),
+                                                iou_pooled=0.4975973147369859, frames_with_dynamic=30),
 }
 # bench/perception_integration.py `runs` printed the precision of the masks the tracker used (its
 # "selfie" row is the own-perception row's run); with every dynamic pixel masked (recall 1) it
 # equals the pooled IoU: 0.529 at 09bf4ba, 0.496 at 45a46e8 (both times equal to the IoU), and so
-# the af25a8d IoU here.
-OWN_PRECISION_POOLED = 0.4969867933589221
+# the de7a6dd IoU here.
+OWN_PRECISION_POOLED = 0.4975973147369859
 
 # tracking.bench.bench_tracker at 09bf4ba (ATE with its own 0.01 s association window) with the
 # local BA inline (the default BA thread makes "ours" differ from run to run): (ATE cm, tracked).
@@ -77,7 +78,7 @@ def test_bench_tracker_rows_match_golden(golden_root, cpu_cfg, tmp_path):
                              tmp_path / "static" / "trajectory.txt")
     assert ev.rmse_cm == got[("static", "no masks")].ate_rmse_cm
     text = format_tracker(res)
-    assert "1.343" in text and "1.000/1.000" in text and (tmp_path / "accuracy.json").is_file()
+    assert "1.345" in text and "1.000/1.000" in text and (tmp_path / "accuracy.json").is_file()
     import json
 
     saved = json.loads((tmp_path / "accuracy.json").read_text())["rows"]
