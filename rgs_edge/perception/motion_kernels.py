@@ -1,12 +1,13 @@
 """numba kernels of the motion check's per-pixel maths (perception/warp.py, motion.py,
 motion_flow.py): the dense reprojection, the depth residual's lookup and the flow residual.
 
-Each is a single pass over the check's grid where the numpy formulation made a dozen, each
-allocating a plane (the check runs on every 2nd frame; its per-pixel numpy work cost as much as
-one of its two optical flows). They compute in numpy's precision and operation order (no
-fastmath: no fused multiply-adds, no reordering), so their results are bit-identical to it
-(tests/perception/test_motion_kernels.py compares them with the numpy formulation). The image
-operations (DIS flow, erosion, the structure tensor, remapping) stay OpenCV's.
+Each makes one pass over the check's grid (the flow residual three, around its debias median)
+where the numpy formulation made a dozen, each allocating a plane (the check runs on every 2nd
+frame; its per-pixel numpy work cost about half as much as one of its two optical flows). They
+compute in numpy's precision and operation order (no fastmath: no fused multiply-adds, no
+reordering), so their results are bit-identical to it (tests/perception/test_motion_kernels.py
+compares them with the numpy formulation). The image operations (DIS flow, erosion, the
+structure tensor, remapping) stay OpenCV's.
 """
 
 from __future__ import annotations

@@ -30,14 +30,13 @@ def surface_edges(X: np.ndarray, Y: np.ndarray, Z: np.ndarray, depth_m: np.ndarr
     eps = np.float32(1e-9)
     for i in range(h):
         for j in range(w):
+            dxx = dxy = dxz = dyx = dyy = dyz = zero
             if 0 < j < w - 1:
-                dxx, dxy, dxz = X[i, j + 1] - X[i, j - 1], Y[i, j + 1] - Y[i, j - 1], Z[i, j + 1] - Z[i, j - 1]
-            else:
-                dxx = dxy = dxz = zero
+                dxx, dxy = X[i, j + 1] - X[i, j - 1], Y[i, j + 1] - Y[i, j - 1]
+                dxz = Z[i, j + 1] - Z[i, j - 1]
             if 0 < i < h - 1:
-                dyx, dyy, dyz = X[i + 1, j] - X[i - 1, j], Y[i + 1, j] - Y[i - 1, j], Z[i + 1, j] - Z[i - 1, j]
-            else:
-                dyx = dyy = dyz = zero
+                dyx, dyy = X[i + 1, j] - X[i - 1, j], Y[i + 1, j] - Y[i - 1, j]
+                dyz = Z[i + 1, j] - Z[i - 1, j]
             nx = dxy * dyz - dxz * dyy
             ny = dxz * dyx - dxx * dyz
             nz = dxx * dyy - dxy * dyx
