@@ -99,8 +99,6 @@ class MaskScheduler:
             if (cfg.schedule.detect_async and detector is not None) else None
         self._error_logged = False
         self._motion_reject_logged = False
-        # The regions' flow on the grid itself, not on half of it: DIS's fast preset takes longer
-        # on a box of half the size (80x60: ~1.5 ms, 160x120: ~0.4 ms; its pyramid at small sizes)
         self._flow = RegionFlow() if cfg.propagate.flow and cfg.propagate.scale > 1 else None
         self._gray_s: tuple[int, np.ndarray] | None = None  # (frame_id, grid grey image) of the newest frame
         self._grays: dict[int, np.ndarray] = {}  # frame_id -> full-resolution grey image (_gray)

@@ -135,13 +135,13 @@ class RegionFlow:
     DIS flow (OpenCV) of the box only; the median over each region is robust to the textureless
     interior where per-pixel flow is unreliable. Each call creates its own DIS object (~0.06 ms):
     one reused across calls carries state from the previous box into the next (its flow then
-    depends on the calls before) and took longer on boxes whose size changes from call to call."""
+    depends on the calls before) and took longer on boxes whose size changes from call to call.
+    The flow runs on the grid box itself, not a half-size copy: DIS's fast preset takes longer on
+    the smaller image (80x60: ~1.5 ms, 160x120: ~0.4 ms), and a median shift gains nothing."""
 
-    def __init__(self, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST, margin_cells: int = 8,
-                 half: bool = False):
+    def __init__(self, preset: int = cv2.DISOPTICAL_FLOW_PRESET_FAST, margin_cells: int = 8):
         self.preset = preset
         self.margin_cells = int(margin_cells)
-        self.half = bool(half)
 
     def shifts(self, gray_prev: np.ndarray, gray_cur: np.ndarray, coarse_prev: np.ndarray) -> RegionShifts:
         """gray_prev, gray_cur (Hs,Ws) uint8 grid images, coarse_prev (Hs,Ws) bool -> RegionShifts."""
@@ -157,17 +157,9 @@ class RegionFlow:
         y0, y1 = max(0, ys.min() - m), min(h, ys.max() + m + 1)
         x0, x1 = max(0, xs.min() - m), min(w, xs.max() + m + 1)
         # DIS needs a few patches to say anything, and OpenCV refuses inputs under 12 px
-        if min(y1 - y0, x1 - x0) < (2 * MIN_SIDE_PX if self.half else MIN_SIDE_PX):
+        if min(y1 - y0, x1 - x0) < MIN_SIDE_PX:
             return RegionShifts(lab, shifts, np.zeros(n, bool))
-        a, b = gray_prev[y0:y1, x0:x1], gray_cur[y0:y1, x0:x1]
-        if self.half:  # flow on half the grid (a median shift needs no finer field; not faster)
-            bh, bw = a.shape
-            a = cv2.resize(a, ((bw + 1) // 2, (bh + 1) // 2), interpolation=cv2.INTER_AREA)
-            b = cv2.resize(b, ((bw + 1) // 2, (bh + 1) // 2), interpolation=cv2.INTER_AREA)
-            flow = 2.0 * cv2.resize(dis_calc(cv2.DISOpticalFlow_create(self.preset), a, b), (bw, bh),
-                                    interpolation=cv2.INTER_NEAREST)
-        else:
-            flow = dis_calc(cv2.DISOpticalFlow_create(self.preset), a, b)
+        flow = dis_calc(cv2.DISOpticalFlow_create(self.preset), gray_prev[y0:y1, x0:x1], gray_cur[y0:y1, x0:x1])
         sub = lab[y0:y1, x0:x1]
         for i in range(1, n):
             sel = sub == i

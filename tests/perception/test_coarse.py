@@ -131,26 +131,24 @@ def test_a_mask_not_on_the_grid_of_the_image_is_refused():
                          grid_intrinsics(K, 4), (120, 161), 4, 0)
 
 
-@pytest.mark.parametrize("half", [False, True])
-def test_region_flow_measures_a_textured_shift_on_the_grid_and_on_half_of_it(half):
+def test_region_flow_measures_a_textured_shift_on_the_grid():
     rng = np.random.default_rng(5)
     tex = cv2.GaussianBlur(rng.integers(0, 256, (140, 190)).astype(np.uint8), (0, 0), 2.0)
     g0, g1 = tex[10:130, 10:170], tex[7:127, 4:164]  # content moves +6 cells right, +3 down
     m = np.zeros((120, 160), bool)
     m[30:90, 40:110] = True
-    rs = RegionFlow(half=half).shifts(np.ascontiguousarray(g0), np.ascontiguousarray(g1), m)
+    rs = RegionFlow().shifts(np.ascontiguousarray(g0), np.ascontiguousarray(g1), m)
     sh = rs.shift_cells[1]
     assert abs(sh[0] - 6) < 1.0 and abs(sh[1] - 3) < 1.0
     assert rs.measured_regions().tolist() == [False, True]
 
 
-@pytest.mark.parametrize("half", [False, True])
-def test_region_flow_on_a_grid_too_small_for_dis_gives_no_shift(half):
+def test_region_flow_on_a_grid_too_small_for_dis_gives_no_shift():
     # An image a few cells across (a small camera or a tiny test stream): OpenCV's DIS refuses
     # inputs under 12 px, so the region keeps its place rather than failing the stage.
     rng = np.random.default_rng(0)
     a = rng.integers(0, 255, (14, 20), dtype=np.uint8)
     mask = np.zeros((14, 20), bool)
     mask[4:9, 6:12] = True
-    rs = RegionFlow(half=half, margin_cells=2).shifts(a, np.roll(a, 1, axis=1), mask)
+    rs = RegionFlow(margin_cells=2).shifts(a, np.roll(a, 1, axis=1), mask)
     assert np.all(rs.shift_cells == 0) and not rs.measured_regions().any()  # left to the depth warp
