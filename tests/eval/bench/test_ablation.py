@@ -66,7 +66,12 @@ def test_bench_ablation_matches_golden(golden_root, tmp_path):
     assert [label for label, _ in res.rows] == list(GOLDEN)
     for label, score in res.rows:
         if GOLDEN[label] is None:
-            assert score.masks.recall_pooled == 1.0 and score.n_matched >= 29, label  # 1 frame lost in one run
+            # Only what does not depend on the threads' timing: the masks (whole people in view,
+            # recall 1.0 over 12 runs on a loaded host while the ATE ranged 5-60 cm and 0-2 frames
+            # were lost), and every frame accounted for, each tracked pose matched to the ground truth.
+            assert (score.masks.recall_pooled, score.masks.frames_scored) == (1.0, 30), label
+            assert score.frames_tracked + score.frames_lost == 30, label
+            assert score.n_matched == score.frames_tracked, label
         else:
             check_run(score, GOLDEN[label], label)
     assert "1.345" in format_ablation(res) and (tmp_path / "ablation.json").is_file()
