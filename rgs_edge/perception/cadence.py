@@ -42,6 +42,7 @@ from rgs_edge.perception.motion import combine_masks, motion_mask
 from rgs_edge.perception.pose_feedback import PoseFeedback, predict_T_wc
 from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_mask, grid_intrinsics,
                                         mask_depth, propagate_coarse)
+from rgs_edge.perception.kept_regions import confident_parts, standing_out
 from rgs_edge.perception.residual_regions import residual_region
 from rgs_edge.perception.still_blobs import StillBlobs
 from rgs_edge.perception.surfaces import surface_segments
@@ -49,6 +50,11 @@ from rgs_edge.perception.propagation import mask_flow, propagate_mask
 
 log = logging.getLogger(__name__)
 _DEPTHS_KEPT = 12
+# A lost region is kept while at least this share of the depth around it lies behind it.
+_KEPT_MIN_SHARE = 0.5
+# At most this many groups of lost regions are followed (the newest); each costs a propagation
+# per detection.
+_KEPT_GROUPS = 4
 
 
 def detection_due(frame_id: int, last_detection_id: int | None, cfg: PerceptionConfig,
@@ -72,6 +78,7 @@ class _Detected:
     coarse: np.ndarray | None = None
     depth_s: np.ndarray | None = None
     gray_s: np.ndarray | None = None
+    t_s: float = 0.0  # the frame's sensor time
 
 
 class MaskScheduler:
@@ -87,6 +94,9 @@ class MaskScheduler:
         # Perception thread only:
         self._last: _Detected | None = None  # newest detection (with detect.memory: the union)
         self._last_raw: _Detected | None = None  # detect.memory: newest raw detection
+        # detect.memory_max_s: regions the detector lost and that still stand out, each group
+        # as (sensor time last detected, recorded at the newest detection frame)
+        self._kept: list[tuple[float, _Detected]] = []
         # Motion check: (frame_id, depth_m, rgb) of the newest frames (references, no copies).
         self._depths: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=_DEPTHS_KEPT)
         self._motion_cache: tuple[int, np.ndarray] | None = None
@@ -152,8 +162,13 @@ class MaskScheduler:
             # joins it: a carried copy of a person found again is the same person, older and
             # shifted, and only widens the mask beside the person.
             carried = regions_not_covered(carried, detected.dynamic, self.cfg.detect.memory_max_overlap)
-            detected = Mask(frame.frame_id, detected.dynamic | carried, detected.detections,
-                            detected.source)
+            union = detected.dynamic | carried
+            if self.cfg.detect.memory_max_s > 0:
+                with span("perception.kept"):
+                    kept = self._kept_regions(frame, poses, K, detected.dynamic, carried, prev_raw)
+                if kept is not None:
+                    union |= kept
+            detected = Mask(frame.frame_id, union, detected.detections, detected.source)
             self._last = self._record(frame, detected, self._last.gray, self._last.gray_s)
         t1 = time.perf_counter_ns()
         cls: Mask | None = detected
@@ -192,6 +207,44 @@ class MaskScheduler:
         source = "motion" if self.cfg.combine == "motion" or cls is None else cls.source
         self.counts[source] += 1
         return Mask(frame.frame_id, dyn, cls.detections if cls is not None else (), source)
+
+    def _kept_regions(self, frame: Frame, poses: dict[int, np.ndarray], K: np.ndarray,
+                      detected: np.ndarray, lost: np.ndarray, prev_raw: _Detected) -> np.ndarray | None:
+        """Regions lost by the detector, kept while they stand out (perception/kept_regions.py).
+
+        When the previous detection's carried regions lost something (`lost` (H,W) bool), the
+        parts of that detection the detector was sure of (detect.memory_min_score) that this
+        one did not find again start a group; older groups are carried here. A group's regions
+        are dropped where `detected` (H,W) bool found them again, past detect.memory_max_s
+        since they were last detected, or where they no longer stand in front of their
+        surroundings. -> the older groups' regions kept (`lost` joins the mask anyway, as the
+        one-period memory has it), or None."""
+        dc = self.cfg.detect
+        t = frame.t_sensor_s
+        groups = []
+        sure = confident_parts(prev_raw.mask.dynamic, prev_raw.mask.detections, dc.memory_min_score) \
+            if lost.any() else None
+        if sure is not None and sure.any():
+            rec = self._part_of(prev_raw, sure)
+            carried = self._propagate(rec, frame, poses, K).dynamic
+            groups.append((rec.t_s, regions_not_covered(carried, detected, dc.memory_max_overlap), False))
+        for t_seen, rec in self._kept:
+            if t - t_seen <= dc.memory_max_s:
+                carried = self._propagate(rec, frame, poses, K).dynamic
+                groups.append((t_seen, regions_not_covered(carried, detected, dc.memory_max_overlap), True))
+        self._kept = []
+        out = None
+        gray, gray_s = self._grays_for(frame)
+        for t_seen, region, older in groups:
+            region = standing_out(region, frame.depth_m, dc.flush_jump_m, _KEPT_MIN_SHARE)
+            if not region.any():
+                continue
+            self._kept.append((t_seen, self._record(frame, Mask(frame.frame_id, region), gray, gray_s)))
+            if older:
+                out = region if out is None else out | region
+        del self._kept[_KEPT_GROUPS:]  # the newest groups come first
+        self.counts["kept_regions"] += len(self._kept)
+        return out
 
     def _sane_motion(self, frame: Frame, motion: np.ndarray | None, cls: Mask | None) -> np.ndarray | None:
         """The motion regions, or None when what they add beyond the class mask covers more
@@ -290,13 +343,16 @@ class MaskScheduler:
         with span("perception.trim"):
             return trim_behind(dynamic, depth_m, tc.band_px, tc.inner_px, tc.behind_m, tc.step)
 
+    def _grays_for(self, frame: Frame) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(full-resolution, grid) grey images a record of `frame` needs for the region flow."""
+        if not self.cfg.propagate.flow:
+            return None, None
+        if self.cfg.propagate.scale > 1:
+            return None, self._grid_gray(frame)
+        return cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY), None
+
     def _keep(self, frame: Frame, mask: Mask) -> None:
-        gray = gray_s = None
-        if self.cfg.propagate.flow:
-            if self.cfg.propagate.scale > 1:
-                gray_s = self._grid_gray(frame)
-            else:
-                gray = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+        gray, gray_s = self._grays_for(frame)
         self._last = self._record(frame, mask, gray, gray_s)
         # the same record (never mutated): _last may be replaced by the union (detect.memory)
         self._last_raw = self._last if self.cfg.detect.memory else None
@@ -304,9 +360,18 @@ class MaskScheduler:
     def _record(self, frame: Frame, mask: Mask, gray, gray_s) -> _Detected:
         s = self.cfg.propagate.scale
         if s == 1:
-            return _Detected(frame.frame_id, mask, frame.depth_m, gray)
+            return _Detected(frame.frame_id, mask, frame.depth_m, gray, t_s=frame.t_sensor_s)
         return _Detected(frame.frame_id, mask, frame.depth_m, None, downscale_mask(mask.dynamic, s),
-                         mask_depth(frame.depth_m, mask.dynamic, s), gray_s)
+                         mask_depth(frame.depth_m, mask.dynamic, s), gray_s, frame.t_sensor_s)
+
+    def _part_of(self, rec: _Detected, dynamic: np.ndarray) -> _Detected:
+        """The record `rec` with part of its mask only: dynamic (H,W) bool within rec's mask."""
+        mask = Mask(rec.frame_id, dynamic)
+        s = self.cfg.propagate.scale
+        if s == 1:
+            return _Detected(rec.frame_id, mask, rec.depth_m, rec.gray, t_s=rec.t_s)
+        return _Detected(rec.frame_id, mask, rec.depth_m, None, downscale_mask(dynamic, s),
+                         mask_depth(rec.depth_m, dynamic, s), rec.gray_s, rec.t_s)
 
     def _grid_gray(self, frame: Frame) -> np.ndarray:
         """The frame's grey image on the propagation grid (computed once per frame)."""

@@ -102,6 +102,15 @@ class DetectConfig:
     # (the person was missed, not found again a little shifted: that copy only widens the
     # mask beside the person). 1 = always join (the plain union).
     memory_max_overlap: float = 1.0
+    # A carried region that the new detection does not find again is kept on, chained from
+    # detection to detection, while it stands in front of its surroundings in depth (the
+    # detector lost a person who is still there: cut by the image edge, bent, half hidden),
+    # for this long at most (sensor time, s) since it was last detected. 0 = one period only.
+    memory_max_s: float = 0.0
+    # ... only the parts of a detection it scored at least this (the segmenter's mean person
+    # probability over a blob, YOLO's confidence): its false positives on static objects score
+    # lower, and stand out from a table or a shelf as much as a person does.
+    memory_min_score: float = 0.7
     # Pictures are not people: a detected blob whose outline shows a depth step to what lies
     # behind it (more than flush_jump_m, scaled up with depth like the motion check) on less
     # than flush_min_fraction of its outline is flush with its surroundings (a poster on a
@@ -120,6 +129,9 @@ class DetectConfig:
 
     def validate(self, path: str = "perception.detect") -> None:
         _check_fraction(path, "memory_max_overlap", self.memory_max_overlap)
+        if self.memory_max_s < 0:
+            raise ConfigError(f"{path}.memory_max_s: must be >= 0, got {self.memory_max_s}")
+        _check_fraction(path, "memory_min_score", self.memory_min_score)
         _check_fraction(path, "flush_min_fraction", self.flush_min_fraction)
         if self.flush_jump_m <= 0:
             raise ConfigError(f"{path}.flush_jump_m: must be > 0, got {self.flush_jump_m}")

@@ -13,7 +13,7 @@ from rgs_edge.perception.cadence import MaskScheduler, detection_due
 from rgs_edge.perception.config import (
     DetectConfig, MotionConfig, PerceptionConfig, PropagateConfig, ScheduleConfig, TrimConfig)
 from rgs_edge.perception.pose_feedback import predict_T_wc
-from rgs_edge.perception.masks import dilate, mask_iou
+from rgs_edge.perception.masks import blobs_as_detections, dilate, mask_iou
 from tests.perception.scene import H, K, W, WALL, Patch, pose, render
 
 INTR = Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], W, H)
@@ -186,6 +186,55 @@ def test_detect_memory_keeps_a_person_the_detector_missed_for_one_period_only():
     assert mem2[9].dynamic.any() and not mem2[10].dynamic.any() and not mem2[14].dynamic.any()
     # A detection with nothing before it is unchanged.
     assert np.array_equal(mem[0].dynamic, plain[0].dynamic)
+
+
+class ScoringDetector(ForgetfulDetector):
+    """ForgetfulDetector whose masks carry one Detection per blob, scored `score`."""
+
+    def __init__(self, truth, miss_on: set[int], score: float):
+        super().__init__(truth, miss_on)
+        self.score = score
+
+    def detect(self, frame: Frame) -> Mask:
+        m = super().detect(frame)
+        dets = blobs_as_detections(m.dynamic, np.full(m.dynamic.shape, self.score, np.float32), "person")
+        return Mask(m.frame_id, m.dynamic, dets, m.source)
+
+
+def test_memory_max_s_keeps_a_lost_person_while_they_stand_out_for_max_s_only():
+    frames, truth, poses = _sequence(21)
+    cfg = PerceptionConfig(schedule=ScheduleConfig(every_n=5), propagate=PropagateConfig(grow_px_per_frame=0.0),
+                           detect=DetectConfig(memory=True, memory_max_s=1.0))
+    lost = {5, 10, 15, 20}  # seen on frame 0 only, standing in front of the wall all along
+    kept = _run(MaskScheduler(cfg, ScoringDetector(truth, lost, 0.9)), frames, poses)
+    one_period = _run(MaskScheduler(dataclasses.replace(cfg, detect=DetectConfig(memory=True)),
+                                    ScoringDetector(truth, lost, 0.9)), frames, poses)
+    unsure = _run(MaskScheduler(cfg, ScoringDetector(truth, lost, 0.6)), frames, poses)  # below memory_min_score
+    assert not one_period[10].dynamic.any() and not one_period[14].dynamic.any()
+    assert unsure[9].dynamic.any() and not unsure[10].dynamic.any()
+    for i in (10, 12, 15, 19, 20):  # chained from detection to detection, carried between them
+        assert (kept[i].dynamic & truth[i]).sum() > 0.8 * truth[i].sum(), i
+        assert mask_iou(kept[i].dynamic, truth[i]) > 0.6, i
+    # ... for memory_max_s since it was last detected (frame 0, t = 0): at 0.25 s it is gone by
+    # the detection of frame 10 (t = 0.33 s)
+    short = dataclasses.replace(cfg, detect=DetectConfig(memory=True, memory_max_s=0.25))
+    brief = _run(MaskScheduler(short, ScoringDetector(truth, lost, 0.9)), frames, poses)
+    assert brief[9].dynamic.any() and not brief[10].dynamic.any()
+
+
+def test_memory_max_s_keeps_nothing_flush_with_its_surroundings():
+    """A detection of a patch of the wall itself (a false positive, or where a person stood)
+    lasts one period, as without memory_max_s."""
+    frames, truth, poses = _sequence(16)
+    wall_patch = {i: np.zeros_like(t) for i, t in truth.items()}
+    for t in wall_patch.values():
+        t[5:35, 5:35] = True  # top left: the wall, away from the person
+    cfg = PerceptionConfig(schedule=ScheduleConfig(every_n=5), propagate=PropagateConfig(grow_px_per_frame=0.0),
+                           detect=DetectConfig(memory=True, memory_max_s=1.0), trim=TrimConfig(behind_m=0.0))
+    sched = MaskScheduler(cfg, ScoringDetector(wall_patch, {5, 10, 15}, 0.9))
+    out = _run(sched, frames, poses)
+    assert out[5].dynamic.any() and not out[10].dynamic.any() and not out[14].dynamic.any()
+    assert sched.counts["kept_regions"] == 0
 
 
 def test_pose_lag_makes_masks_independent_of_tracker_timing():
