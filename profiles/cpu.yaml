@@ -36,10 +36,6 @@ perception:
   # to a fast camera the union masked most of the static view and starved the tracker.
   detect:
     memory_max_overlap: 0.3
-    # ... and a person it was sure of that drops out of its mask while still standing in front
-    # of the room (bent over, half hidden, walking out through the image edge) stays masked
-    # for up to a second, chained from detection to detection (perception/kept_regions.py).
-    memory_max_s: 1.0
     # The segmenter also fires on posters and other pictures of people: a part of its mask
     # flush with its surroundings (no depth step along its outline) is a picture, not a body.
     flush_min_fraction: 0.15

@@ -106,6 +106,8 @@ class DetectConfig:
     # detection to detection, while it stands in front of its surroundings in depth (the
     # detector lost a person who is still there: cut by the image edge, bent, half hidden),
     # for this long at most (sensor time, s) since it was last detected. 0 = one period only.
+    # Off in the CPU profile: on sequences it was not tuned on it masked a person longer as often
+    # as it kept a static object the segmenter was sure of (`rgs-edge bench tracker`, static %).
     memory_max_s: float = 0.0
     # ... only the parts of a detection it scored at least this (the segmenter's mean person
     # probability over a blob, YOLO's confidence): its false positives on static objects score
