@@ -5,11 +5,11 @@ few detections while they stand where they stood. The scheduler's detection memo
 previous detection one period; a region it carries that the new detection does not find again
 is kept on, detection after detection, while it still stands in front of its surroundings in
 depth where it is carried to (a person who walked away leaves a region flush with the
-background; the segmenter's false positives on a table top or a poster are flush from the
-start) and for memory_max_s at most. Only what the detector was sure of is kept: the segmenter
-scores its false positives on static objects far lower than people (a table top 0.3-0.6, a
-person 0.85-0.95), and they stand out from a table or a shelf as much as a person does. The pure check is here; the state (the kept regions, each
-recorded at the newest detection frame with the time it was last detected) is in
+background, as a poster is from the start), for memory_max_s at most. Depth alone does not tell
+a person from the segmenter's false positives on objects (a box on a table, a shelf: they stand
+out as a person does), so only what the detector was sure of is kept: it scores those false
+positives far lower than whole people. The pure checks are here; the state (the kept regions,
+each recorded at the newest detection frame with the time it was last detected) is in
 perception/cadence.py.
 """
 
