@@ -221,22 +221,20 @@ class MaskScheduler:
         one-period memory has it), or None."""
         dc = self.cfg.detect
         t = frame.t_sensor_s
-        groups = []
+        # (time last detected, record to carry here, an older group)
+        groups: list[tuple[float, _Detected, bool]] = []
         sure = confident_parts(prev_raw.mask.dynamic, prev_raw.mask.detections, dc.memory_min_score) \
             if lost.any() else None
         if sure is not None and sure.any():
-            rec = self._part_of(prev_raw, sure)
-            carried = self._propagate(rec, frame, poses, K).dynamic
-            groups.append((rec.t_s, regions_not_covered(carried, detected, dc.memory_max_overlap), False))
-        for t_seen, rec in self._kept:
-            if t - t_seen <= dc.memory_max_s:
-                carried = self._propagate(rec, frame, poses, K).dynamic
-                groups.append((t_seen, regions_not_covered(carried, detected, dc.memory_max_overlap), True))
+            groups.append((prev_raw.t_s, self._part_of(prev_raw, sure), False))
+        groups += [(t_seen, rec, True) for t_seen, rec in self._kept if t - t_seen <= dc.memory_max_s]
         self._kept = []
         out = None
         gray, gray_s = self._grays_for(frame)
-        for t_seen, region, older in groups:
-            region = standing_out(region, frame.depth_m, dc.flush_jump_m, _KEPT_MIN_SHARE)
+        for t_seen, rec, older in groups:
+            carried = self._propagate(rec, frame, poses, K).dynamic
+            region = standing_out(regions_not_covered(carried, detected, dc.memory_max_overlap), frame.depth_m,
+                                  dc.flush_jump_m, _KEPT_MIN_SHARE)
             if not region.any():
                 continue
             self._kept.append((t_seen, self._record(frame, Mask(frame.frame_id, region), gray, gray_s)))
@@ -358,20 +356,19 @@ class MaskScheduler:
         self._last_raw = self._last if self.cfg.detect.memory else None
 
     def _record(self, frame: Frame, mask: Mask, gray, gray_s) -> _Detected:
-        s = self.cfg.propagate.scale
-        if s == 1:
-            return _Detected(frame.frame_id, mask, frame.depth_m, gray, t_s=frame.t_sensor_s)
-        return _Detected(frame.frame_id, mask, frame.depth_m, None, downscale_mask(mask.dynamic, s),
-                         mask_depth(frame.depth_m, mask.dynamic, s), gray_s, frame.t_sensor_s)
+        return self._recorded(frame.frame_id, mask, frame.depth_m, gray, gray_s, frame.t_sensor_s)
 
     def _part_of(self, rec: _Detected, dynamic: np.ndarray) -> _Detected:
         """The record `rec` with part of its mask only: dynamic (H,W) bool within rec's mask."""
-        mask = Mask(rec.frame_id, dynamic)
+        return self._recorded(rec.frame_id, Mask(rec.frame_id, dynamic), rec.depth_m, rec.gray, rec.gray_s, rec.t_s)
+
+    def _recorded(self, frame_id: int, mask: Mask, depth_m: np.ndarray, gray, gray_s, t_s: float) -> _Detected:
+        """A mask of frame `frame_id` as propagation needs it (on the grid when propagate.scale > 1)."""
         s = self.cfg.propagate.scale
         if s == 1:
-            return _Detected(rec.frame_id, mask, rec.depth_m, rec.gray, t_s=rec.t_s)
-        return _Detected(rec.frame_id, mask, rec.depth_m, None, downscale_mask(dynamic, s),
-                         mask_depth(rec.depth_m, dynamic, s), rec.gray_s, rec.t_s)
+            return _Detected(frame_id, mask, depth_m, gray, t_s=t_s)
+        return _Detected(frame_id, mask, depth_m, None, downscale_mask(mask.dynamic, s),
+                         mask_depth(depth_m, mask.dynamic, s), gray_s, t_s)
 
     def _grid_gray(self, frame: Frame) -> np.ndarray:
         """The frame's grey image on the propagation grid (computed once per frame)."""
