@@ -339,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bench tracker: also run git revision REV's own perception and CPU profile on "
                         "every sequence, scored alike (e.g. the commit before a change)")
     s.add_argument("--runs", default=None,
-                   help="bench pipeline: which runs, comma-separated among off,on,realtime (default all)")
+                   help="bench pipeline: which runs, comma-separated among off,on,realtime,camera (default all)")
     s.add_argument("--repeat", type=int, default=None,
                    help="bench pipeline: the whole bench N times in a row, each repeat's figures and "
                         "their median (a shared machine's timings move between minutes)")

@@ -90,8 +90,8 @@ def depth_raw_to_m(raw: np.ndarray, depth_scale: float, max_depth_m: float) -> n
     return depth_m
 
 
-def read_depth_png(path: Path, depth_scale: float, max_depth_m: float) -> np.ndarray:
-    """16-bit single-channel depth PNG -> (H,W) float32 metres (see depth_raw_to_m).
+def read_depth_raw(path: Path) -> np.ndarray:
+    """16-bit single-channel depth PNG -> (H,W) uint16 as stored (depth_raw_to_m makes metres).
 
     An 8-bit depth PNG is rejected (reason "wrong_bit_depth"): scaling it would silently give
     depths in a 5 cm range.
@@ -101,7 +101,12 @@ def read_depth_png(path: Path, depth_scale: float, max_depth_m: float) -> np.nda
         raise BadImageError(path, "wrong_channels", f"depth image must be single-channel, got shape {img.shape}")
     if img.dtype != np.uint16:
         raise BadImageError(path, "wrong_bit_depth", f"depth PNG must be 16-bit, got {img.dtype.name}")
-    return depth_raw_to_m(img, depth_scale, max_depth_m)
+    return img
+
+
+def read_depth_png(path: Path, depth_scale: float, max_depth_m: float) -> np.ndarray:
+    """16-bit single-channel depth PNG -> (H,W) float32 metres (read_depth_raw, depth_raw_to_m)."""
+    return depth_raw_to_m(read_depth_raw(path), depth_scale, max_depth_m)
 
 
 def write_png(path: Path, img: np.ndarray, compression: int = 3) -> Path:

@@ -26,11 +26,19 @@ class SourceConfig:
     # depth (nearest) to the pinhole model of K once at the source, since no stage reads
     # Intrinsics.dist; "refuse" stops with an error naming the model and coefficients.
     bag_distortion: Literal["undistort", "refuse"] = "undistort"
+    # Recorded sequences: decode the first frames into memory when the source opens, up to this
+    # many MB of images (colour and raw 16-bit depth, ~1.5 MB per 640x480 frame), so a paced
+    # replay delivers decoded frames as a camera does: PNG decoding, which a live sensor never
+    # costs, then takes no CPU from the stages during the run (`rgs-edge bench pipeline`'s
+    # "camera" run). Frames past the cap are decoded as they are read. 0 = off.
+    preload_max_mb: float = 0.0
 
     def validate(self, path: str = "source") -> None:
         if not self.max_assoc_dt_s > 0:
             raise ConfigError(f"{path}.max_assoc_dt_s: must be > 0, got {self.max_assoc_dt_s}")
         if not self.max_depth_m > 0:
             raise ConfigError(f"{path}.max_depth_m: must be > 0, got {self.max_depth_m}")
+        if not self.preload_max_mb >= 0:
+            raise ConfigError(f"{path}.preload_max_mb: must be >= 0 (0 = off), got {self.preload_max_mb}")
         if self.synth_frames < 1:
             raise ConfigError(f"{path}.synth_frames: must be >= 1, got {self.synth_frames}")

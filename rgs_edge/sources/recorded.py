@@ -1,8 +1,10 @@
 """RecordedSource: frames of an indexed recorded sequence (TUM, Bonn, Replica, generated).
 
 The index (`rgs_edge.io.sequence.SequenceIndex`) is parsed up front, so a bad sequence fails when
-it is opened; images are decoded lazily in `read`, one frame per call. Bad images are skipped and
-counted by reason, or raise, as `SourceConfig.on_bad_frame` says.
+it is opened; images are decoded lazily in `read`, one frame per call, or, up to
+`source.preload_max_mb`, all at once when the source opens (a paced replay then delivers decoded
+frames as a camera does). Bad images are skipped and counted by reason, or raise, as
+`SourceConfig.on_bad_frame` says, wherever they were decoded.
 
 Thread ownership: single thread (the source stage), like every Source.
 """
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +21,7 @@ import numpy as np
 from rgs_edge.core.clock import now_ns
 from rgs_edge.core.types import Frame, Intrinsics, Mask, Pose
 from rgs_edge.errors import EndOfStream, SourceError
-from rgs_edge.io.images import BadImageError, read_depth_png, read_rgb
+from rgs_edge.io.images import BadImageError, depth_raw_to_m, read_depth_raw, read_rgb
 from rgs_edge.io.masks import ExternalMasks
 from rgs_edge.io.replica import replica_groundtruth, write_replica_groundtruth_tum
 from rgs_edge.io.sequence import SequenceIndex
@@ -32,8 +35,9 @@ class RecordedSource:
     """A Source over a SequenceIndex.
 
     Frames get frame_id 0, 1, 2... in delivery order (skipped frames use no id), t_sensor_s =
-    the rgb timestamp, t_host_ns = now_ns() once the frame is decoded (the moment a live camera
-    would have delivered it), name = the dataset frame name (TUM rgb timestamp string).
+    the rgb timestamp, t_host_ns = now_ns() once the frame is read (decoded then, or preloaded:
+    the moment a live camera would have delivered it), name = the dataset frame name (TUM rgb
+    timestamp string).
     `read` never returns None (no timeouts on disk); it raises EndOfStream after the last frame,
     or SourceError if not one frame of the sequence could be read.
     """
@@ -45,6 +49,9 @@ class RecordedSource:
         self._pos = 0
         self._next_id = 0
         self._opened = False
+        # entry position -> its decoded (rgb, raw depth) or the BadImageError decoding it raised,
+        # for the frames preloaded at open and not read yet
+        self._preloaded: dict[int, tuple[np.ndarray, np.ndarray] | BadImageError] = {}
         self._groundtruth_path = index.groundtruth_path
         self._reset_counts()
 
@@ -66,6 +73,29 @@ class RecordedSource:
         cal = self.index.calibration
         log.info("%s source %s: %d frames, %dx%d, calibration from %s", self.index.kind, self.index.root,
                  len(self.index.entries), cal.intrinsics.width, cal.intrinsics.height, cal.origin)
+        self._preloaded = {}
+        if self.cfg.preload_max_mb > 0:
+            self._preload(self.cfg.preload_max_mb)
+
+    def _preload(self, max_mb: float) -> None:
+        t0, n_bytes = time.perf_counter(), 0
+        for pos, entry in enumerate(self.index.entries):
+            if n_bytes >= max_mb * 2**20:
+                break
+            try:
+                rgb, raw = self._decode(entry)
+                n_bytes += rgb.nbytes + raw.nbytes
+                self._preloaded[pos] = (rgb, raw)
+            except BadImageError as e:
+                self._preloaded[pos] = e
+        log.info("%s source: %d of %d frames decoded before the first read (%.0f MB, %.1f s; "
+                 "source.preload_max_mb %.0f)", self.index.kind, len(self._preloaded), len(self.index.entries),
+                 n_bytes / 2**20, time.perf_counter() - t0, max_mb)
+
+    @staticmethod
+    def _decode(entry) -> tuple[np.ndarray, np.ndarray]:
+        """(H,W,3) uint8 RGB and (H,W) uint16 raw depth of one index entry; BadImageError."""
+        return read_rgb(entry.rgb_path), read_depth_raw(entry.depth_path)
 
     def read(self, timeout_s: float | None = None) -> Frame | None:
         """Next frame (timeout_s is ignored: a file is always ready)."""
@@ -74,11 +104,13 @@ class RecordedSource:
         entries = self.index.entries
         while self._pos < len(entries):
             entry = entries[self._pos]
+            decoded = self._preloaded.pop(self._pos, None)
             self._pos += 1
             try:
-                rgb = read_rgb(entry.rgb_path)
-                depth_m = read_depth_png(entry.depth_path, self.index.calibration.depth_scale,
-                                         self.cfg.max_depth_m)
+                if isinstance(decoded, BadImageError):
+                    raise decoded
+                rgb, raw = decoded if decoded is not None else self._decode(entry)
+                depth_m = depth_raw_to_m(raw, self.index.calibration.depth_scale, self.cfg.max_depth_m)
                 if rgb.shape[:2] != depth_m.shape:
                     raise BadImageError(entry.depth_path, "size_mismatch",
                                         f"depth is {depth_m.shape[1]}x{depth_m.shape[0]} but rgb "
@@ -112,6 +144,7 @@ class RecordedSource:
 
     def close(self) -> None:
         self._opened = False
+        self._preloaded = {}
 
     def __enter__(self) -> "RecordedSource":
         self.open()

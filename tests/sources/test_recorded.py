@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rgs_edge.errors import EndOfStream, SourceError
+from rgs_edge.errors import ConfigError, EndOfStream, SourceError
 from rgs_edge.io.masks import ExternalMasks, write_mask
 from rgs_edge.io.replica import load_replica_sequence
 from rgs_edge.io.tum import load_tum_sequence
@@ -184,3 +184,54 @@ def test_real_rgb_frames_with_written_depth(shared_dir, tmp_path):
     assert frames[0].intrinsics.fx == 535.4  # fr3 from the name
     assert frames[0].rgb.shape == (480, 640, 3) and frames[0].depth_m[0, 0] == pytest.approx(2.0)
     assert frames[0].name == lines[0].split()[0]
+
+
+
+FRAME_MB = (H * W * 3 + H * W * 2) / 2**20  # colour and raw depth of one test frame
+
+
+def test_preloaded_frames_are_the_decoded_ones_decoded_at_open(tmp_path):
+    seq = make_tum_sequence(tmp_path, n=5)
+    lazy = _read_all(RecordedSource(load_tum_sequence(seq), SourceConfig()))
+    src = RecordedSource(load_tum_sequence(seq), SourceConfig(on_bad_frame="error", preload_max_mb=100.0))
+    src.open()
+    for p in [*(seq / "rgb").glob("*.png"), *(seq / "depth").glob("*.png")]:
+        p.unlink()  # every frame was decoded when the source opened
+    frames = _read_all(src)
+    assert len(frames) == 5 and src.counts["read"] == 5 and src.counts["skipped"] == 0
+    for a, b in zip(lazy, frames):
+        assert (a.frame_id, a.name, a.t_sensor_s) == (b.frame_id, b.name, b.t_sensor_s)
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.depth_m, b.depth_m)
+
+
+def test_preload_stops_at_its_cap_and_later_frames_are_decoded_when_read(tmp_path):
+    seq = make_tum_sequence(tmp_path, n=5)
+    src = RecordedSource(load_tum_sequence(seq), SourceConfig(on_bad_frame="skip", preload_max_mb=2.5 * FRAME_MB))
+    src.open()  # the cap is reached with the 3rd frame
+    for p in (seq / "rgb").glob("*.png"):
+        p.unlink()
+    frames = _read_all(src)
+    assert [f.name for f in frames] == [ts_str(T0 + i * DT) for i in range(3)]
+    assert src.counts["skip_reasons"] == {"missing_file": 2}
+
+
+@pytest.mark.parametrize("policy", ["skip", "error"])
+def test_bad_preloaded_frame_is_handled_as_when_read(tmp_path, policy):
+    seq = make_tum_sequence(tmp_path, n=3)
+    bad = _break(seq, 1, "truncated")
+    src = RecordedSource(load_tum_sequence(seq), SourceConfig(on_bad_frame=policy, preload_max_mb=100.0))
+    src.open()
+    bad.unlink()  # what is reported is what the preload found (truncated), not the file now
+    if policy == "error":
+        src.read()
+        with pytest.raises(SourceError, match=bad.name.replace(".", r"\.") + ".*truncated"):
+            src.read()
+        return
+    assert [f.name for f in _read_all(src)] == [ts_str(T0 + i * DT) for i in (0, 2)]
+    assert src.counts["skip_reasons"] == {"truncated": 1}
+
+
+def test_preload_cap_is_checked():
+    with pytest.raises(ConfigError, match="preload_max_mb"):
+        SourceConfig(preload_max_mb=-1.0).validate()

@@ -6,7 +6,11 @@ In one run, on one sequence (`--source`, `--frames`, `--set source.synth_seed=S`
   on this sequence can be), once before and once after the pipeline runs, page cache warm;
 * pipeline runs, each a whole offline run of the profile (`runs`): "off" = mapping off,
   "on" = mapping on (mapper and restoration enabled), "realtime" = real-time mode paced at the
-  sequence's timestamps with local BA on its thread, mapping off (end-to-end latency, drops);
+  sequence's timestamps with local BA on its thread, mapping off (end-to-end latency, drops),
+  its frames decoded ahead by the source thread on the same cores as the stages; "camera" = the
+  same with the frames decoded before the run (source.preload_max_mb), as a live camera
+  delivers them: the runtime's own latency, without the replay's PNG decoding (~15-20 ms of
+  CPU per frame here, a third of the 30 Hz budget of two cores);
 * for each run: frames/s against the decode-only rate, per-stage thread CPU ms per frame, and
   the named parts inside perception and tracking (core.spans: CPU ms per frame);
 * the tracker alone: the same tracker config fed the masks the "off" run used (saved by it),
@@ -39,7 +43,10 @@ from rgs_edge.sources.base import frames_of
 
 log = logging.getLogger(__name__)
 
-RUN_KINDS = ("off", "on", "realtime")
+RUN_KINDS = ("off", "on", "realtime", "camera")
+LATENCY_KINDS = ("realtime", "camera")  # paced runs: where latency accumulates, drops
+# camera run: the decoded frames a bench sequence fits in (~1.5 MB per 640x480 frame)
+CAMERA_PRELOAD_MB = 8192.0
 DEFAULT = Generated("static", frames=200, seed=0)
 DEFAULT_SETS = ["profiling.plots=false"]  # before the user's --set
 
@@ -157,9 +164,10 @@ def run_config(cfg, kind: str):
     if kind == "on":
         return rep(cfg, runtime=rep(cfg.runtime, mode="offline"), mapper=rep(cfg.mapper, enabled=True),
                    restoration=rep(cfg.restoration, enabled=True))
-    if kind == "realtime":
+    if kind in LATENCY_KINDS:
         trk = rep(cfg.tracker, local_ba=rep(cfg.tracker.local_ba, mode="thread"))
-        return rep(cfg, runtime=rep(cfg.runtime, mode="realtime", pace=True), tracker=trk,
+        src = rep(cfg.source, preload_max_mb=CAMERA_PRELOAD_MB) if kind == "camera" else cfg.source
+        return rep(cfg, runtime=rep(cfg.runtime, mode="realtime", pace=True), tracker=trk, source=src,
                    mapper=rep(cfg.mapper, enabled=False), restoration=rep(cfg.restoration, enabled=False))
     raise ConfigError(f"bench pipeline: unknown run {kind!r}; give some of {', '.join(RUN_KINDS)}")
 
@@ -304,7 +312,7 @@ def format_pipeline(res: PipelineBenchResult | PipelineRepeats) -> str:
         lines += ["", f"[{r.kind}] thread CPU ms per frame by stage, and wall p50 ms per item:"]
         for name in r.stage_p50_ms:
             lines.append(f"  {name:22s} CPU {_f(r.stage_cpu_ms.get(name), '7.2f')}   p50 {_f(r.stage_p50_ms[name], '7.2f')}")
-        if r.kind == "realtime" and r.stage_wait_ms:
+        if r.kind in LATENCY_KINDS and r.stage_wait_ms:
             lines.append("  where end-to-end latency accumulates (wall ms p50 / p99): waiting in the ring, "
                          "then running")
             for name, w in r.stage_wait_ms.items():

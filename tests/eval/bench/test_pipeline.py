@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import pytest
 
 from rgs_edge.config.loader import load_config
@@ -72,6 +74,17 @@ def test_realtime_run_says_where_latency_accumulates_and_counts_drops(seq, tmp_p
     assert "where end-to-end latency accumulates" in text and f"frames dropped ({rt.dropped} of 12" in text
 
 
+def test_camera_run_delivers_frames_decoded_before_the_run(seq, tmp_path, caplog):
+    cfg = load_config("cpu", ["profiling.plots=false", "perception.detector=none",
+                              "perception.combine=class"])
+    with caplog.at_level(logging.INFO, logger="rgs_edge.sources.recorded"):
+        res = bench_pipeline(cfg, tmp_path, source=f"tum:{seq}", gen=Generated("people", 12, 3), runs=("camera",))
+    (cam,) = res.runs
+    assert cam.kind == "camera" and cam.frames + cam.dropped == 12 and sum(cam.drops.values()) == cam.dropped
+    assert "16 of 16 frames decoded before the first read" in caplog.text  # the whole sequence
+    assert "where end-to-end latency accumulates" in format_pipeline(res)
+
+
 def test_repeats_run_the_whole_bench_again_and_print_each_and_the_median(seq, tmp_path):
     import json
 
@@ -109,6 +122,9 @@ def test_run_kinds_set_what_they_say():
     cfg = load_config("cpu")
     rt = run_config(cfg, "realtime")
     assert rt.runtime.mode == "realtime" and rt.tracker.local_ba.mode == "thread" and not rt.mapper.enabled
+    assert rt.source.preload_max_mb == 0  # the replay decodes its frames during the run
+    cam = run_config(cfg, "camera")
+    assert cam.runtime == rt.runtime and cam.tracker == rt.tracker and cam.source.preload_max_mb > 0
     on = run_config(cfg, "on")
     assert on.mapper.enabled and on.restoration.enabled and on.runtime.mode == "offline"
     with pytest.raises(ConfigError, match="unknown run"):
