@@ -132,7 +132,8 @@ class Graph:
                                    pose_feedback=parts.pose_feedback, observers=tuple(parts.track_observers))
         writer_ring = control.add_ring(Ring("tracker>writer", max(rt.ring_capacity, 8), "block"))
         self.tracker_thread = StageThread(self.tracker, ring, writer_ring, control, profiler,
-                                          max_age_ms=max_age, also_close=(kf_ring,) if kf_ring is not None else ())
+                                          max_age_ms=max_age, also_close=(kf_ring,) if kf_ring is not None else (),
+                                          after_output=self.tracker.after_output)
         self.threads.append(self.tracker_thread)
         self.writer = WriterWork(self.out_dir, profiler, save_masks=save_masks,
                                  on_frame=observers.frame if observers else None)

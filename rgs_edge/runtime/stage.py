@@ -2,8 +2,9 @@
 
 A `Work` holds one stage's state and is used only by its own thread (setup, process, teardown
 all run there: an ONNX session or a tracker is created, used and released by one thread).
-The shell stamps StageTiming per item (queue wait = t_start - t_put; GPU stages synchronise
-first; with the thread CPU time of the work and its named sub-spans, core.spans), and turns
+The shell stamps StageTiming per item (queue wait = t_start - t_put; run = until the result is
+ready, GPU stages synchronise first; with the thread CPU time of the work, its follow-up after the
+result went on included, and its named sub-spans, core.spans), and turns
 any exception into a StageError naming the stage and the frame, handed to RunControl, which aborts the run: a failing stage ends the run, never hangs it.
 """
 
@@ -54,7 +55,7 @@ class StageThread(threading.Thread):
 
     def __init__(self, work: Work, inbox: Ring, outbox: Ring | None, control: RunControl,
                  profiler: Profiler, sync: Callable[[], None] | None = None, max_age_ms: float = 0.0,
-                 also_close: tuple[Ring, ...] = ()):
+                 also_close: tuple[Ring, ...] = (), after_output: Callable[[], None] | None = None):
         super().__init__(name=f"rgs-{work.name}", daemon=True)
         self.work = work
         self.inbox = inbox
@@ -64,6 +65,9 @@ class StageThread(threading.Thread):
         self.sync = sync
         self.max_age_ns = int(max_age_ms * 1e6)
         self.also_close = also_close  # side outputs fed by the work (the tracker's keyframe ring)
+        # the work's own follow-up once an item's result is handed on (the tracker's map upkeep):
+        # on this thread before the next item, outside the item's run time, inside its CPU time
+        self.after_output = after_output
         self.items = 0
         self.stale_dropped = 0
         self.tid: int | None = None
@@ -105,13 +109,16 @@ class StageThread(threading.Thread):
                 out = self.work.process(pkt)
                 if self.sync is not None:
                     self.sync()
+                t_end = now_ns()
+                handed_on = out is None or self.outbox is None or put_counting_drops(self.outbox, out, self.profiler)
+                if handed_on and self.after_output is not None:
+                    self.after_output()
                 cpu = spans.thread_cpu_ns() - c_start
-                self.profiler.stage(StageTiming(self.stage, frame_id, t_put_ns, t_start, now_ns(),
+                self.profiler.stage(StageTiming(self.stage, frame_id, t_put_ns, t_start, t_end,
                                                 cpu_ns=cpu, spans=tuple(spans.take())))
                 self.items += 1
-                if out is not None and self.outbox is not None:
-                    if not put_counting_drops(self.outbox, out, self.profiler):
-                        break
+                if not handed_on:  # the outbox closed
+                    break
             frame_id = None
         except Exception as e:  # every failure ends the run with the stage's name, never a hang
             self.control.fail(StageError(self.stage, e, frame_id))

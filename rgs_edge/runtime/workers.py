@@ -144,6 +144,12 @@ class TrackerWork:
                 self.on_keyframe(kf, pkt.t_arrival_ns)
         return pkt
 
+    def after_output(self) -> None:
+        """The tracker's map upkeep, once the frame's pose went on to the writer (the stage
+        thread calls this between frames)."""
+        if self.tracker is not None:
+            self.tracker.upkeep()
+
     def teardown(self) -> None:
         if self.pose_feedback is not None:
             self.pose_feedback.tracker_stopped()

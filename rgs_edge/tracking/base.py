@@ -18,6 +18,11 @@ class Tracker(Protocol):
         """Track one frame; mask.dynamic (H,W) bool marks pixels whose keypoints are dropped."""
         ...
 
+    def upkeep(self) -> None:
+        """Map work the last track() left until its result was handed on (the tracker stage
+        calls it then); track() and the readers below do what is still due first."""
+        ...
+
     def reset(self) -> None: ...
 
     def final_trajectory(self) -> PoseRows | None:

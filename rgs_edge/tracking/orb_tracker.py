@@ -99,6 +99,9 @@ class OrbTracker:
         self._loop = LoopCloser(self.cfg)
         self.n_loops = 0
         self.n_relocalisations = 0
+        # A keyframe decided by the last track() whose insertion waits for upkeep() (thread mode:
+        # nothing in it changes the pose already returned): (frame, feats, T_cw, point_ids, pt_ids)
+        self._kf_due: tuple | None = None
 
     def close(self) -> None:
         """Stop the local BA thread (idempotent). Results not collected yet are dropped: call
@@ -106,8 +109,23 @@ class OrbTracker:
         if self._ba_worker is not None:
             self._ba_worker.close()
 
+    def upkeep(self) -> None:
+        """Insert the keyframe the last track() decided on, with its map upkeep (new points,
+        point and keyframe culling, the local BA and loop hand-off to the worker). With local BA
+        on its thread none of it changes the pose track() returned, so that pose goes out
+        first and the tracker stage calls this after handing it on (as ORB-SLAM's tracking
+        thread hands a keyframe to local mapping): the pose's latency no longer holds a
+        keyframe's 10-30 ms of map work. Optional: track() and the readers do what is due first."""
+        if self._kf_due is None:
+            return
+        frame, feats, T_cw, point_ids, pt_ids = self._kf_due
+        self._kf_due = None
+        self._insert_keyframe(frame, feats, T_cw, point_ids, pt_ids)
+
     def flush(self) -> None:
-        """Wait for the local BA in flight (and the one due after it) and apply them."""
+        """Insert a keyframe still due (upkeep), then wait for the local BA in flight (and the one
+        due after it) and apply them."""
+        self.upkeep()
         while self._ba_worker is not None and not self._ba_worker.closed and (
                 self._ba_worker.busy or self._ba_pending or self._loop_pending is not None):
             self._collect_ba(block=True)
@@ -145,6 +163,7 @@ class OrbTracker:
         dynamic = None
         if mask is not None:
             dynamic = check_array(f"mask {mask.frame_id} dynamic", mask.dynamic, frame.depth_m.shape, np.bool_)
+        self.upkeep()  # the previous frame's keyframe, when the caller did not insert it
         if self._ba_worker is not None:
             with span("tracker.ba_collect"):
                 self._collect_ba(block=False)  # a finished BA improves this frame's map (ORB-SLAM3 does the same)
@@ -387,14 +406,15 @@ class OrbTracker:
             want = need_keyframe(stats, self.cfg.keyframe)
         kf_id, kps = None, None
         if want:
-            with span("tracker.keyframe"):
-                point_ids = np.full(len(feats), -1, np.int64)
-                point_ids[kp_idx] = pt_ids
-                kf = self._new_keyframe(frame, feats, T_cw, point_ids)
-                kf.tracked_ids = pt_ids.copy()
-                kf_id, kps = kf.kf_id, keyframe_keypoints(feats)
-                T_cw = self._after_keyframe(kf)
-        self._set_last(frame, T_cw, reset_velocity=False)
+            point_ids = np.full(len(feats), -1, np.int64)
+            point_ids[kp_idx] = pt_ids
+            kf_id, kps = len(self.kfs), keyframe_keypoints(feats)  # the id _new_keyframe gives it
+            if self._ba_worker is not None:  # nothing below changes T_cw: upkeep() inserts it later
+                self._kf_due = (frame, feats, T_cw, point_ids, pt_ids)
+            else:  # inline BA (and loop closing) refine the keyframe's pose, which is returned
+                T_cw = self._insert_keyframe(frame, feats, T_cw, point_ids, pt_ids)
+        else:
+            self._set_last(frame, T_cw, reset_velocity=False)
         outliers = None
         if self._last_outliers is not None:
             out_kp, res_px = self._last_outliers
@@ -402,6 +422,18 @@ class OrbTracker:
             outliers = np.hstack([np.take(feats.uv, out_kp[ok], axis=0), res_px[ok]]).astype(np.float64)
         return TrackResult(frame.frame_id, frame.t_sensor_s, state, Pose(invert_T(T_cw)), len(feats), n_matches,
                            int(pt_ids.size), want, kf_id, kps, outliers)
+
+    def _insert_keyframe(self, frame: Frame, feats: Features, T_cw: np.ndarray, point_ids: np.ndarray,
+                         pt_ids: np.ndarray) -> np.ndarray:
+        """The keyframe of a tracked frame (point_ids (N,) per keypoint, -1 = none; pt_ids the
+        tracked point ids) and its map upkeep; the frame becomes the last tracked one, relative
+        to it. Returns its (possibly refined) T_cw."""
+        with span("tracker.keyframe"):
+            kf = self._new_keyframe(frame, feats, T_cw, point_ids)
+            kf.tracked_ids = pt_ids.copy()
+            T_cw = self._after_keyframe(kf)
+        self._set_last(frame, T_cw, reset_velocity=False)
+        return T_cw
 
     def _visible(self, ids: np.ndarray, T_cw: np.ndarray, dynamic: np.ndarray | None) -> np.ndarray:
         """(len(ids),) bool: point in front, in depth range, inside the image, on a static pixel."""

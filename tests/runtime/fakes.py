@@ -80,6 +80,7 @@ class FakeTracker:
         self.intrinsics, self.track_s, self.fail_at, self.kf_every = intrinsics, track_s, fail_at, kf_every
         self.threads: set[str] = set()
         self.seen: list[int] = []
+        self.upkeeps: list[int | None] = []  # the frame tracked last at each upkeep() call
         self._final = final
         self._kfs: list[tuple[int, float, Pose]] = []
         self._all: list[tuple[int, float, Pose]] = []
@@ -100,6 +101,9 @@ class FakeTracker:
         self._all.append((frame.frame_id, frame.t_sensor_s, pose_x(frame.frame_id * 0.01 + 2.0)))
         state = TrackState.INITIALIZING if frame.frame_id == 0 else TrackState.OK
         return TrackResult(frame.frame_id, frame.t_sensor_s, state, pose, 100, 80, 60, kf, kf_id)
+
+    def upkeep(self) -> None:
+        self.upkeeps.append(self.seen[-1] if self.seen else None)
 
     def reset(self) -> None:
         pass

@@ -40,6 +40,9 @@ class Recording:
         self.seen[frame.frame_id] = (np.array(frame.rgb), None if mask is None else np.array(mask.dynamic))
         return self.tracker.track(frame, mask)
 
+    def upkeep(self):
+        self.tracker.upkeep()
+
     def reset(self):
         self.tracker.reset()
 

@@ -411,6 +411,8 @@ def test_a_tracker_lacking_a_protocol_method_fails_the_tracker_stage(tmp_path):
         def track(self, frame, mask):
             return self.inner.track(frame, mask)
 
+        def upkeep(self): ...
+
         def reset(self): ...
 
         def final_trajectory(self): ...
@@ -434,4 +436,5 @@ def test_the_tracker_stage_reports_into_the_pose_feedback_and_its_observers(tmp_
     np.testing.assert_allclose(got.poses[11][0, 3], 0.11)  # the tracker's own poses
     assert got.keyframe_requested  # FakeTracker asks for a keyframe every 5th frame
     assert seen == trk.seen == list(range(12))
+    assert trk.upkeeps == trk.seen  # the map upkeep after each frame's result went on
     assert trk.closed  # the Tracker protocol's close, at the stage's end

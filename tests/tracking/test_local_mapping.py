@@ -201,3 +201,43 @@ def test_non_finite_ba_result_is_not_applied(monkeypatch):
     assert np.isfinite(tr.points.p_w[: tr.points.n]).all()
     assert sum(r.state == TrackState.OK for r in res) == len(frames)
     assert tr.counts()["ba_rejected"] == tr.n_ba_rejected
+
+
+def test_thread_mode_returns_a_keyframe_pose_before_its_insertion_with_the_same_results(seq):
+    # BA off on the worker: the results are then independent of thread timing, so calling
+    # upkeep() after each track() (the tracker stage) or leaving it to the next track() must give
+    # the same poses; what moves is only when the keyframe's map work runs.
+    c = _cfg("thread")
+    c = dataclasses.replace(c, local_ba=dataclasses.replace(c.local_ba, enabled=False),
+                            loop=dataclasses.replace(c.loop, enabled=False))
+    short = dataclasses.replace(seq, frames=seq.frames[:40], masks=seq.masks[:40])
+    a_tr, a_res, a_traj = _run(short, c)
+    tr = OrbTracker(c, seq.intrinsics)
+    b_res, due = [], []
+    for f, m in zip(short.frames, short.masks):
+        n_kfs = len(tr.kfs)
+        r = tr.track(f, m)
+        b_res.append(r)
+        if r.kf_id is not None and len(tr.kfs) == n_kfs:  # decided, not inserted yet
+            due.append(r.kf_id)
+            tr.upkeep()
+            assert len(tr.kfs) == n_kfs + 1 and tr.kfs[-1].kf_id == r.kf_id and tr.kfs[-1].frame_id == r.frame_id
+        tr.upkeep()  # nothing left: a second call does nothing
+    b_traj = tr.final_trajectory()
+    tr.close()
+    assert len(due) >= 2 and due == [r.kf_id for r in b_res[1:] if r.kf_id is not None]
+    assert [r.kf_id for r in a_res] == [r.kf_id for r in b_res]
+    assert all(np.array_equal(p.T_wc, q.T_wc) for p, q in ((r.pose, s.pose) for r, s in zip(a_res, b_res)))
+    assert len(a_traj) == len(b_traj) == 40
+    assert all(np.array_equal(p.T_wc, q.T_wc) for (_, _, p), (_, _, q) in zip(a_traj, b_traj))
+
+
+def test_inline_mode_inserts_the_keyframe_in_track(seq):
+    tr = OrbTracker(_cfg("inline"), seq.intrinsics)
+    try:
+        for f, m in zip(seq.frames[:30], seq.masks[:30]):
+            n_kfs = len(tr.kfs)
+            r = tr.track(f, m)
+            assert len(tr.kfs) == n_kfs + (r.kf_id is not None)  # its BA refines the pose returned
+    finally:
+        tr.close()
