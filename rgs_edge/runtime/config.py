@@ -136,6 +136,10 @@ class RuntimeConfig:
 
     threads: ThreadsConfig = field(default_factory=ThreadsConfig)
     malloc: MallocConfig = field(default_factory=MallocConfig)
+    # Freeze the objects alive when the stage threads start out of the cyclic garbage
+    # collector's passes (runtime/gc_pauses.py): a full pass over them held the GIL for up to
+    # ~100 ms, stalling every stage at once.
+    gc_freeze: bool = True
 
     def validate(self, path: str = "runtime") -> None:
         for key in ("ring_capacity", "realtime_ring_capacity", "keyframe_queue_capacity"):

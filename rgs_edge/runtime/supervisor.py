@@ -20,6 +20,7 @@ from rgs_edge.core.clock import now_ns
 from rgs_edge.errors import ConfigError, OutputError, StageError
 from rgs_edge.observe.base import RunStart, RunStatus
 from rgs_edge.runtime.build import PipelineParts, build_parts
+from rgs_edge.runtime.gc_pauses import frozen_heap
 from rgs_edge.runtime.graph import Graph
 from rgs_edge.runtime.observing import system_readings
 from rgs_edge.runtime.outputs import RunRecord, finalise, models_providers, prepare_out_dir, run_counts
@@ -93,7 +94,7 @@ class Supervisor:
         last = dict.fromkeys(period, now_ns())
         # first system sample soon after the start: it primes the per-thread CPU counters
         last["sample"] -= max(0, period["sample"] - 200_000_000)
-        with stop_on_signals(ctl, enabled=handle_signals):
+        with frozen_heap(rt.gc_freeze), stop_on_signals(ctl, enabled=handle_signals):
             for th in g.threads:
                 th.start()
             try:
