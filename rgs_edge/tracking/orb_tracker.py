@@ -20,6 +20,7 @@ here. No map state is shared, so the map needs no lock.
 from __future__ import annotations
 
 import logging
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -48,6 +49,16 @@ from rgs_edge.tracking.pose_opt import MotionPrior, Observations, pnp_ransac, re
 from rgs_edge.tracking.relocalization import relocalize
 
 log = logging.getLogger(__name__)
+
+
+class _DueKeyframe(NamedTuple):
+    """A keyframe track() decided on, waiting for upkeep() (see OrbTracker.upkeep)."""
+
+    frame: Frame
+    feats: Features
+    T_cw: np.ndarray  # (4,4) the pose track() returned
+    point_ids: np.ndarray  # (N,) map point per keypoint, -1 = none
+    pt_ids: np.ndarray  # (M,) the tracked point ids
 
 
 class OrbTracker:
@@ -100,8 +111,8 @@ class OrbTracker:
         self.n_loops = 0
         self.n_relocalisations = 0
         # A keyframe decided by the last track() whose insertion waits for upkeep() (thread mode:
-        # nothing in it changes the pose already returned): (frame, feats, T_cw, point_ids, pt_ids)
-        self._kf_due: tuple | None = None
+        # nothing in it changes the pose already returned)
+        self._kf_due: _DueKeyframe | None = None
 
     def close(self) -> None:
         """Stop the local BA thread (idempotent). Results not collected yet are dropped: call
@@ -118,9 +129,8 @@ class OrbTracker:
         keyframe's 10-30 ms of map work. Optional: track() and the readers do what is due first."""
         if self._kf_due is None:
             return
-        frame, feats, T_cw, point_ids, pt_ids = self._kf_due
-        self._kf_due = None
-        self._insert_keyframe(frame, feats, T_cw, point_ids, pt_ids)
+        due, self._kf_due = self._kf_due, None
+        self._insert_keyframe(*due)
 
     def flush(self) -> None:
         """Insert a keyframe still due (upkeep), then wait for the local BA in flight (and the one
@@ -410,7 +420,7 @@ class OrbTracker:
             point_ids[kp_idx] = pt_ids
             kf_id, kps = len(self.kfs), keyframe_keypoints(feats)  # the id _new_keyframe gives it
             if self._ba_worker is not None:  # nothing below changes T_cw: upkeep() inserts it later
-                self._kf_due = (frame, feats, T_cw, point_ids, pt_ids)
+                self._kf_due = _DueKeyframe(frame, feats, T_cw, point_ids, pt_ids)
             else:  # inline BA (and loop closing) refine the keyframe's pose, which is returned
                 T_cw = self._insert_keyframe(frame, feats, T_cw, point_ids, pt_ids)
         else:
