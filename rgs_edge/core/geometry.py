@@ -145,6 +145,78 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     return np.concatenate([Vinv @ t, phi])
 
 
+def invert_T_batch(T: np.ndarray) -> np.ndarray:
+    """Inverses of rigid transforms (N,4,4) -> (N,4,4), as invert_T each."""
+    check_array("T", T, (None, 4, 4))
+    R_t = np.swapaxes(T[:, :3, :3], 1, 2)
+    out = np.zeros_like(T, dtype=np.float64)
+    out[:, :3, :3] = R_t
+    out[:, :3, 3] = -np.einsum("nij,nj->ni", R_t, T[:, :3, 3])
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _hat_batch(w: np.ndarray) -> np.ndarray:
+    """(N,3) -> (N,3,3) skew-symmetric matrices."""
+    K = np.zeros((w.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    return K
+
+
+def _sinc_batch(th: np.ndarray) -> np.ndarray:
+    small = th < _SERIES_RAD
+    safe = np.where(small, 1.0, th)
+    return np.where(small, 1.0 - th * th / 6.0 + th**4 / 120.0, np.sin(safe) / safe)
+
+
+def se3_exp_batch(xi: np.ndarray) -> np.ndarray:
+    """Twists (N,6) = (rho, phi) -> (N,4,4), as se3_exp each (the same series near 0): a pose
+    graph's every node per evaluation in a few array passes instead of N Python calls."""
+    check_array("xi", xi, (None, 6))
+    xi = np.asarray(xi, np.float64)
+    rho, phi = xi[:, :3], xi[:, 3:]
+    th = np.linalg.norm(phi, axis=1)
+    K = _hat_batch(phi)
+    KK = K @ K
+    cosc = 0.5 * _sinc_batch(0.5 * th) ** 2
+    small = th < _SERIES_RAD
+    safe = np.where(small, 1.0, th)
+    sinc3 = np.where(small, 1.0 / 6.0 - th * th / 120.0 + th**4 / 5040.0, (safe - np.sin(safe)) / safe**3)
+    eye = np.eye(3)
+    R = eye + _sinc_batch(th)[:, None, None] * K + cosc[:, None, None] * KK
+    V = eye + cosc[:, None, None] * K + sinc3[:, None, None] * KK
+    out = np.zeros((xi.shape[0], 4, 4))
+    out[:, :3, :3] = R
+    out[:, :3, 3] = np.einsum("nij,nj->ni", V, rho)
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def se3_log_batch(T: np.ndarray) -> np.ndarray:
+    """(N,4,4) -> twists (N,6), as se3_log each; rotations within 1e-5 rad of pi (the axis from
+    the symmetric part) go through so3_log one by one."""
+    check_array("T", T, (None, 4, 4))
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    c = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    th = np.arctan2(0.5 * np.linalg.norm(v, axis=1), c)
+    small = th < _SERIES_RAD
+    safe = np.where(small, 1.0, th)
+    scale = np.where(small, 0.5 / _sinc_batch(th), safe / (2.0 * np.sin(safe)))
+    phi = scale[:, None] * v
+    for i in np.flatnonzero(np.pi - th < 1e-5):
+        phi[i] = so3_log(R[i])
+    th = np.linalg.norm(phi, axis=1)
+    K = _hat_batch(phi)
+    small = th < _SERIES_RAD
+    safe = np.where(small, 1.0, th)
+    cc = np.where(small, 1.0 / 12.0 + th * th / 720.0 + th**4 / 30240.0,
+                  (1.0 - 0.5 * safe / np.tan(0.5 * safe)) / safe**2)
+    Vinv = np.eye(3) - 0.5 * K + cc[:, None, None] * (K @ K)
+    return np.concatenate([np.einsum("nij,nj->ni", Vinv, t), phi], axis=1)
+
+
 def transform_points(T_a_b: np.ndarray, p_b: np.ndarray) -> np.ndarray:
     """Apply (4,4) T_a_b to (N,3) points of frame b -> (N,3) points in frame a."""
     check_array("p_b", p_b, (None, 3))

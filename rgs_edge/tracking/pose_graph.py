@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from rgs_edge.core.geometry import invert_T, se3_exp, se3_log
+from rgs_edge.core.geometry import invert_T, invert_T_batch, se3_exp_batch, se3_log, se3_log_batch
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,16 +39,23 @@ def optimize_pose_graph(T_wc0: np.ndarray, edges: list[Edge], fixed: int = 0, ma
     n = T_wc0.shape[0]
     free = [k for k in range(n) if k != fixed]
     col = {k: 6 * c for c, k in enumerate(free)}
+    free_idx = np.array(free, np.int64)
+    i_idx = np.array([e.i for e in edges], np.int64)
+    j_idx = np.array([e.j for e in edges], np.int64)
+    T_j_i = invert_T_batch(np.stack([e.T_i_j for e in edges]))  # the measurements, inverted once
+    weight = np.array([e.weight for e in edges], np.float64)[:, None]
 
+    # edge_residual for every edge and node at once (the same maths, batched): the solver's
+    # finite-difference Jacobian evaluates this some hundred times, and a loop closure's graph
+    # of ~100 keyframes took ~0.8 s of the tracker thread one edge and node at a time
     def poses(x):
         T = T_wc0.copy()
-        for k, c in col.items():
-            T[k] = se3_exp(x[c:c + 6]) @ T_wc0[k]
+        T[free_idx] = se3_exp_batch(x.reshape(-1, 6)) @ T_wc0[free_idx]
         return T
 
     def fun(x):
         T = poses(x)
-        return np.concatenate([edge_residual(T[e.i], T[e.j], e) for e in edges])
+        return (weight * se3_log_batch(T_j_i @ invert_T_batch(T[i_idx]) @ T[j_idx])).ravel()
 
     sparsity = lil_matrix((6 * len(edges), 6 * len(free)), dtype=np.int8)
     for r, e in enumerate(edges):

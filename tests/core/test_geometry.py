@@ -79,3 +79,18 @@ def test_so3_log_keeps_the_axis_sign_near_pi():
 
     w = (np.pi - 1e-4) * np.array([0.0, 0.6, -0.8])
     assert np.abs(so3_log(so3_exp(w)) - w).max() < 1e-8
+
+
+def test_batch_se3_exp_log_and_inverse_equal_the_single_ones():
+    rng = np.random.default_rng(1)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    xi = np.vstack([rng.normal(0, 1, (40, 6)), rng.normal(0, 1e-4, (10, 6)),  # both sides of the series
+                    rng.normal(0, 1e-10, (3, 6)), np.zeros((1, 6)),
+                    np.r_[0.3, 0.1, 0.2, axis * (np.pi - 1e-7)]])  # near pi: the symmetric-part axis
+    T = np.stack([g.se3_exp(x) for x in xi])
+    np.testing.assert_allclose(g.se3_exp_batch(xi), T, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(g.se3_log_batch(T), np.stack([g.se3_log(M) for M in T]), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(g.invert_T_batch(T), np.stack([g.invert_T(M) for M in T]))
+    with pytest.raises(ShapeError):
+        g.se3_log_batch(T[0])

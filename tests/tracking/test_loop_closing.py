@@ -8,7 +8,7 @@ import pytest
 from rgs_edge.core.geometry import invert_T, make_T, se3_exp, so3_exp
 from rgs_edge.tracking.local_map import MapPoints
 from rgs_edge.tracking.loop_closing import correct_points, loop_candidates
-from rgs_edge.tracking.pose_graph import Edge, optimize_pose_graph
+from rgs_edge.tracking.pose_graph import Edge, edge_residual, optimize_pose_graph
 
 
 def _circle(n):
@@ -151,3 +151,41 @@ def test_loop_close_over_a_chain_with_a_culled_keyframe():
     kfs[5].culled = True
     assert not lc.close(kfs, pts, 4, 0, invert_T(kfs[4].T_wc @ make_T(np.eye(3), [0.05, 0, 0])))
     assert "culled" in lc.last_rejection
+
+
+def test_pose_graph_solves_as_the_per_edge_residuals_say():
+    """The solver's batched residuals are edge_residual edge by edge: solving the same graph with
+    a per-edge reference (the same least_squares set-up) ends at the same poses."""
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+
+    rng = np.random.default_rng(4)
+    n = 30
+    T = [np.eye(4)]
+    for _ in range(n - 1):
+        T.append(T[-1] @ se3_exp(np.r_[rng.normal(0, 0.05, 3), rng.normal(0, 0.02, 3)]))
+    T_true = np.stack(T)
+    T_est = np.stack([se3_exp(np.r_[0.003 * k, -0.002 * k, 0.001 * k, 0.0, 0.0005 * k, 0.0]) @ T_true[k]
+                      for k in range(n)])
+    edges = [Edge(a, a + 1, invert_T(T_true[a]) @ T_true[a + 1]) for a in range(n - 1)]
+    edges += [Edge(0, n - 1, invert_T(T_true[0]) @ T_true[n - 1], 2.0), Edge(3, 20, invert_T(T_true[3]) @ T_true[20])]
+
+    def poses(x):
+        out = T_est.copy()
+        for k in range(1, n):
+            out[k] = se3_exp(x[6 * (k - 1):6 * k]) @ T_est[k]
+        return out
+
+    def fun(x):
+        P = poses(x)
+        return np.concatenate([edge_residual(P[e.i], P[e.j], e) for e in edges])
+
+    sp = lil_matrix((6 * len(edges), 6 * (n - 1)), dtype=np.int8)
+    for r, e in enumerate(edges):
+        for k in (e.i, e.j):
+            if k > 0:
+                sp[6 * r:6 * r + 6, 6 * (k - 1):6 * k] = 1
+    ref = poses(least_squares(fun, np.zeros(6 * (n - 1)), jac_sparsity=sp, method="trf", max_nfev=30, x_scale=1.0).x)
+    got = optimize_pose_graph(T_est, edges, fixed=0)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+    assert np.abs(got[:, :3, 3] - T_true[:, :3, 3]).max() < 1e-3 < np.abs(T_est[:, :3, 3] - T_true[:, :3, 3]).max()
