@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 
 RUN_KINDS = ("off", "on", "realtime", "camera")
 LATENCY_KINDS = ("realtime", "camera")  # paced runs: where latency accumulates, drops
-# camera run: the decoded frames a bench sequence fits in (~1.5 MB per 640x480 frame)
+# camera run: the preload cap when the run's frames are not known (~1.5 MB per 640x480 frame)
 CAMERA_PRELOAD_MB = 8192.0
 DEFAULT = Generated("static", frames=200, seed=0)
 DEFAULT_SETS = ["profiling.plots=false"]  # before the user's --set
@@ -140,6 +140,15 @@ def decode_only(cfg, source_spec: str, frames: int) -> DecodeResult:
     return DecodeResult(n, (time.perf_counter_ns() - t0) * 1e-9, (thread_cpu_ns() - c0) * 1e-9)
 
 
+def frames_mb(cfg, source_spec: str, frames: int) -> float:
+    """MB of `frames` decoded frames of the source (colour and 16-bit depth): the camera run
+    preloads the frames it runs, not a whole long sequence."""
+    from rgs_edge.sources.factory import open_source
+
+    intr = open_source(source_spec, cfg).intrinsics
+    return frames * intr.width * intr.height * 5 / 2**20
+
+
 def warm_page_cache(cfg, source_spec: str, frames: int) -> Path | None:
     """Read the sequence's image files once (bytes only), so decode and pipeline runs all start
     with a warm page cache. -> the sequence directory (None for a live source)."""
@@ -155,8 +164,9 @@ def warm_page_cache(cfg, source_spec: str, frames: int) -> Path | None:
     return Path(index.root)
 
 
-def run_config(cfg, kind: str):
-    """The profile's config for one kind of run (see the module docstring)."""
+def run_config(cfg, kind: str, camera_preload_mb: float = CAMERA_PRELOAD_MB):
+    """The profile's config for one kind of run (see the module docstring); camera_preload_mb:
+    the camera run's source.preload_max_mb."""
     rep = dataclasses.replace
     if kind == "off":
         return rep(cfg, runtime=rep(cfg.runtime, mode="offline"), mapper=rep(cfg.mapper, enabled=False),
@@ -166,7 +176,7 @@ def run_config(cfg, kind: str):
                    restoration=rep(cfg.restoration, enabled=True))
     if kind in LATENCY_KINDS:
         trk = rep(cfg.tracker, local_ba=rep(cfg.tracker.local_ba, mode="thread"))
-        src = rep(cfg.source, preload_max_mb=CAMERA_PRELOAD_MB) if kind == "camera" else cfg.source
+        src = rep(cfg.source, preload_max_mb=camera_preload_mb) if kind == "camera" else cfg.source
         return rep(cfg, runtime=rep(cfg.runtime, mode="realtime", pace=True), tracker=trk, source=src,
                    mapper=rep(cfg.mapper, enabled=False), restoration=rep(cfg.restoration, enabled=False))
     raise ConfigError(f"bench pipeline: unknown run {kind!r}; give some of {', '.join(RUN_KINDS)}")
@@ -177,7 +187,8 @@ def pipeline_run(cfg, kind: str, source_spec: str, out: Path, frames: int,
     from rgs_edge.runtime.supervisor import run_pipeline
 
     c0 = time.process_time()
-    summary = run_pipeline(run_config(cfg, kind), source_spec, out, max_frames=frames, progress=False,
+    preload_mb = frames_mb(cfg, source_spec, frames) if kind == "camera" else CAMERA_PRELOAD_MB
+    summary = run_pipeline(run_config(cfg, kind, preload_mb), source_spec, out, max_frames=frames, progress=False,
                            save_masks=True, overwrite=True)  # the benchmark's own scratch
     proc_cpu = time.process_time() - c0
     rep = json.loads((out / "report.json").read_text())

@@ -81,7 +81,7 @@ def test_camera_run_delivers_frames_decoded_before_the_run(seq, tmp_path, caplog
         res = bench_pipeline(cfg, tmp_path, source=f"tum:{seq}", gen=Generated("people", 12, 3), runs=("camera",))
     (cam,) = res.runs
     assert cam.kind == "camera" and cam.frames + cam.dropped == 12 and sum(cam.drops.values()) == cam.dropped
-    assert "16 of 16 frames decoded before the first read" in caplog.text  # the whole sequence
+    assert "12 of 16 frames decoded before the first read" in caplog.text  # the frames it runs
     assert "where end-to-end latency accumulates" in format_pipeline(res)
 
 
