@@ -1,16 +1,20 @@
 """The tracker's background "local mapping" thread (ORB-SLAM3's local mapping, reduced to local
-BA, plus the descriptor scoring of loop candidates).
+BA, plus the two costly halves of its loop closing: the descriptor scoring of loop candidates
+and the pose-graph solve of a verified loop).
 
-Local BA costs ~100 ms per keyframe on this CPU and loop scoring up to ~0.5 s (40 brute-force
-matches): inline, they land on the keyframe's frame and the few after it queue behind; on
-this thread they overlap the next frames' tracking.
+Local BA costs ~100 ms per keyframe on this CPU, loop scoring up to ~0.5 s (40 brute-force
+matches) and a loop's pose graph ~150 ms per 100 keyframes: inline, they land on the
+keyframe's frame and the few after it queue behind; on this thread they overlap the next
+frames' tracking.
 
 Thread ownership (who touches what):
   * tracker thread (the caller of OrbTracker.track): builds every job from the map, calls
     submit / poll / wait / close, and applies results to the map. The map (keyframes, points)
-    is therefore never shared: the worker gets copies (LocalBAJob) and returns new arrays
-    (LocalBAResult), so no lock around the map is needed and the tracker never waits for one.
-  * worker thread: solve_local_ba / score_loop_candidates on the job it took; reads nothing else.
+    is therefore never shared: the worker gets copies (LocalBAJob, LoopScoreJob, PoseGraphJob)
+    and returns new arrays, so no lock around the map is needed and the tracker never waits
+    for one.
+  * worker thread: solve_local_ba / score_loop_candidates / solve_pose_graph on the job it
+    took; reads nothing else.
   * shared, only under self._cv: _job, _busy, _done, _error, _closed.
 Errors raised on the worker are kept and re-raised on the tracker thread (poll / wait) as a
 StageError: a failed BA never goes unnoticed and never kills the worker silently.
@@ -27,25 +31,30 @@ import numpy as np
 from rgs_edge.errors import StageError
 from rgs_edge.core.scheduling import use_normal_scheduling
 from rgs_edge.tracking.local_ba import LocalBAJob, LocalBAResult, solve_local_ba
-from rgs_edge.tracking.loop_closing import LoopScoreJob, score_loop_candidates
+from rgs_edge.tracking.loop_closing import (LoopScoreJob, PoseGraphJob, PoseGraphResult, score_loop_candidates,
+                                            solve_pose_graph)
 
 log = logging.getLogger(__name__)
 
 
-Job = LocalBAJob | LoopScoreJob
+Job = LocalBAJob | LoopScoreJob | PoseGraphJob
+Result = LocalBAResult | np.ndarray | PoseGraphResult
 
 
-def run_job(job: Job, K: np.ndarray):
-    """Pure: LocalBAJob -> LocalBAResult, LoopScoreJob -> candidate scores (C,)."""
+def run_job(job: Job, K: np.ndarray) -> Result:
+    """Pure: LocalBAJob -> LocalBAResult, LoopScoreJob -> candidate scores (C,), PoseGraphJob ->
+    PoseGraphResult."""
     if isinstance(job, LocalBAJob):
         return solve_local_ba(job, K)
     if isinstance(job, LoopScoreJob):
         return score_loop_candidates(job)
+    if isinstance(job, PoseGraphJob):
+        return solve_pose_graph(job)
     raise TypeError(f"local mapping thread: unknown job {type(job).__name__}")
 
 
 class LocalBAWorker:
-    """One background thread running one job (LocalBAJob or LoopScoreJob) at a time. Tag: any
+    """One background thread running one job (any of Job) at a time. Tag: any
     value handed back with the result (the tracker passes its pose epoch, to drop BA results
     made stale by a loop correction)."""
 
@@ -57,7 +66,7 @@ class LocalBAWorker:
         self._nice = nice
         self._cv = threading.Condition()
         self._job: tuple[Job, object] | None = None  # submitted, not yet taken
-        self._done: tuple[Job, LocalBAResult | np.ndarray, object] | None = None  # solved, not collected
+        self._done: tuple[Job, Result, object] | None = None  # solved, not collected
         self._busy = False  # a job is submitted and its result not yet collected
         self._error: BaseException | None = None
         self._closed = False
@@ -82,12 +91,12 @@ class LocalBAWorker:
                 self._thread.start()
             self._cv.notify_all()
 
-    def poll(self) -> tuple[Job, LocalBAResult | np.ndarray, object] | None:
+    def poll(self) -> tuple[Job, Result, object] | None:
         """The finished (job, result, tag), or None if nothing is finished; re-raises a worker error."""
         with self._cv:
             return self._collect()
 
-    def wait(self, timeout_s: float | None = None) -> tuple[Job, LocalBAResult | np.ndarray, object] | None:
+    def wait(self, timeout_s: float | None = None) -> tuple[Job, Result, object] | None:
         """Block until the job in flight is solved (None at once if nothing is in flight)."""
         with self._cv:
             self._cv.wait_for(lambda: not self._busy or self._done is not None or self._error is not None,

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rgs_edge.core.geometry import invert_T, rotation_angle_deg
+from rgs_edge.core.geometry import invert_T, invert_T_batch, rotation_angle_deg
 from rgs_edge.tracking import guards
 from rgs_edge.tracking.config import TrackerConfig
 from rgs_edge.tracking.local_map import KeyframeData, MapPoints, alive_indices
@@ -69,6 +69,42 @@ def score_loop_candidates(job: LoopScoreJob) -> np.ndarray:
                      for d in job.desc_cands], np.int64)
 
 
+@dataclass(frozen=True, slots=True)
+class PoseGraphJob:
+    """A verified loop's pose graph, built on the tracker thread from the keyframe poses of that
+    moment and solved anywhere (solve_pose_graph is pure; the local mapping thread runs it in
+    thread mode, as ORB-SLAM's loop-closing thread does): ~150 ms for 100 keyframes on this CPU.
+    kf_idx, best: the loop's keyframes (kf indices); alive (A,) kf indices of the graph's nodes;
+    T_wc_old (A,4,4) their poses then; edges: the chain, then every loop edge, the new one
+    last (node indices); loop_edge: the new loop in kf indices (kept once applied);
+    correction_m: the loop keyframe's disagreement (for the log)."""
+
+    kf_idx: int
+    best: int
+    alive: np.ndarray
+    T_wc_old: np.ndarray
+    edges: tuple[Edge, ...]
+    loop_edge: Edge
+    correction_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class PoseGraphResult:
+    """The solved poses (A,4,4) of a PoseGraphJob's nodes, or why the solver gave none."""
+
+    T_wc_new: np.ndarray | None
+    problem: str | None = None
+
+
+def solve_pose_graph(job: PoseGraphJob) -> PoseGraphResult:
+    """Pure: the optimised node poses; a solver failure on these inputs (scipy refuses
+    non-finite residuals) is a result to refuse, not an error of the thread running it."""
+    try:
+        return PoseGraphResult(optimize_pose_graph(job.T_wc_old, list(job.edges), fixed=0))
+    except (ValueError, np.linalg.LinAlgError) as e:
+        return PoseGraphResult(None, f"pose graph solver: {type(e).__name__}: {e}")
+
+
 class LoopCloser:
     """Keeps the accepted loop edges (they stay in every later pose graph). Tracker-thread only.
 
@@ -84,6 +120,7 @@ class LoopCloser:
         cl = cfg.loop
         self.index = KeyframeIndex(cl.index_bits, cl.index_tables) if cl.candidates == "index" else None
         self._n_indexed = 0  # keyframes of the list already seen by _index_new
+        self._in_flight: PoseGraphJob | None = None  # made by graph_job, not yet applied
 
     def forget_keyframe(self, kf_id: int) -> None:
         """Drop a keyframe removed from the map from the candidate index."""
@@ -114,8 +151,10 @@ class LoopCloser:
         return alive[old[np.searchsorted(ids[old], best)]]  # kf ids grow along kfs
 
     def pinned(self) -> set[int]:
-        """Keyframe indices in an accepted loop edge: culling keeps them (the edge needs both)."""
-        return {k for e in self.loop_edges for k in (e.i, e.j)}
+        """Keyframe indices in an accepted loop edge or in the loop whose graph is being solved:
+        culling keeps them (the edge needs both)."""
+        edges = self.loop_edges + ([self._in_flight.loop_edge] if self._in_flight is not None else [])
+        return {k for e in edges for k in (e.i, e.j)}
 
     def score_job(self, kfs: list[KeyframeData]) -> LoopScoreJob | None:
         """The scoring job of the newest keyframe, or None when it is not checked (too few old
@@ -157,15 +196,28 @@ class LoopCloser:
     def close(self, kfs: list[KeyframeData], points: MapPoints, kf_idx: int, best: int,
               T_cw_loop: np.ndarray) -> bool:
         """If the drift the loop reveals at keyframe kf_idx is worth it, optimise the pose graph
-        and move keyframes and points. Returns True when a correction was applied; a correction
-        the guards refuse changes nothing and is counted in n_rejected."""
+        and move keyframes and points, inline (graph_job, solve_pose_graph, apply). Returns True
+        when a correction was applied; a correction the guards refuse changes nothing and is
+        counted in n_rejected."""
+        job = self.graph_job(kfs, kf_idx, best, T_cw_loop)
+        return job is not None and self.apply(kfs, points, job, solve_pose_graph(job))
+
+    def graph_job(self, kfs: list[KeyframeData], kf_idx: int, best: int,
+                  T_cw_loop: np.ndarray) -> PoseGraphJob | None:
+        """The pose graph of a verified loop at keyframe kf_idx (candidate best, T_cw_loop its
+        pose from the candidate's points), from the keyframe poses now; None when the drift is
+        too small to correct or the guards refuse the inputs (counted in n_rejected). Until
+        apply() takes it, its two keyframes are pinned against culling and no other job is made."""
+        if self._in_flight is not None:
+            return None
         new = kfs[kf_idx]
         why = guards.rigid_problem(T_cw_loop, "loop pose")
         if why is not None:
-            return self._reject(kf_idx, best, why)
+            return self._refuse(kf_idx, best, why)
         dT = T_cw_loop @ new.T_wc
-        if np.linalg.norm(dT[:3, 3]) < self.cfg.loop.min_correction_m and rotation_angle_deg(dT[:3, :3]) < 0.5:
-            return False
+        correction_m = float(np.linalg.norm(dT[:3, 3]))
+        if correction_m < self.cfg.loop.min_correction_m and rotation_angle_deg(dT[:3, :3]) < 0.5:
+            return None
         # the graph holds the keyframes not culled (culling never removes one in a loop edge,
         # and the chain edges re-link over the gaps a culled keyframe leaves)
         alive = alive_indices(kfs)
@@ -173,35 +225,48 @@ class LoopCloser:
         node[alive] = np.arange(alive.size)
         why = guards.rigid_problem(np.stack([kfs[i].T_cw for i in alive]), "keyframe poses")
         if why is not None:
-            return self._reject(kf_idx, best, why)
-        T_wc_all = np.stack([kf.T_wc for kf in kfs])
-        T_wc_old = T_wc_all[alive]
+            return self._refuse(kf_idx, best, why)
+        T_wc_old = np.stack([kfs[i].T_wc for i in alive])
         edges = [Edge(a, a + 1, kfs[alive[a]].T_cw @ T_wc_old[a + 1]) for a in range(alive.size - 1)]
         loop_edge = Edge(best, kf_idx, kfs[best].T_cw @ invert_T(T_cw_loop))
         loops = self.loop_edges + [loop_edge]
         if (node[[e.i for e in loops]] < 0).any() or (node[[e.j for e in loops]] < 0).any():
-            return self._reject(kf_idx, best, "a loop edge names a culled keyframe")
+            return self._refuse(kf_idx, best, "a loop edge names a culled keyframe")
         all_edges = edges + [Edge(int(node[e.i]), int(node[e.j]), e.T_i_j, e.weight) for e in loops]
         why = guards.edges_problem(
             alive.size, np.array([e.i for e in all_edges]), np.array([e.j for e in all_edges]),
             np.stack([e.T_i_j for e in all_edges]), np.array([e.weight for e in all_edges]))
         if why is not None:
-            return self._reject(kf_idx, best, why)
-        try:
-            T_wc_new = optimize_pose_graph(T_wc_old, all_edges, fixed=0)
-        except (ValueError, np.linalg.LinAlgError) as e:  # scipy refuses non-finite residuals
-            return self._reject(kf_idx, best, f"pose graph solver: {type(e).__name__}: {e}")
-        why = guards.rigid_problem(T_wc_new, "optimised keyframe poses") or self._inconsistent(
-            T_wc_old, T_wc_new, all_edges[-1])
+            return self._refuse(kf_idx, best, why)
+        self._in_flight = PoseGraphJob(kf_idx, best, alive, T_wc_old, tuple(all_edges), loop_edge, correction_m)
+        return self._in_flight
+
+    def apply(self, kfs: list[KeyframeData], points: MapPoints, job: PoseGraphJob, res: PoseGraphResult) -> bool:
+        """Move keyframes and points by the solved graph (tracker thread). Each node's
+        correction (new pose . old pose^-1) is applied to its pose now, so a keyframe refined
+        since the job was built keeps its refinement; keyframes added since follow the newest
+        node's correction (they were tracked against it), and every point moves with its
+        reference keyframe. True when applied; a refused result changes nothing."""
+        self._in_flight = None
+        why = res.problem or guards.rigid_problem(res.T_wc_new, "optimised keyframe poses") or self._inconsistent(
+            job.T_wc_old, res.T_wc_new, job.edges[-1])
+        if why is None and (kfs[job.kf_idx].culled or kfs[job.best].culled):
+            why = "a loop keyframe was culled while its graph was solved"
         if why is not None:
-            return self._reject(kf_idx, best, why)
-        self.loop_edges.append(loop_edge)
-        for i, T in zip(alive, T_wc_new):
-            kfs[i].T_cw = invert_T(T)
-        T_wc_all_new = T_wc_all.copy()
-        T_wc_all_new[alive] = T_wc_new
+            return self._reject(job.kf_idx, job.best, why)
+        self.loop_edges.append(job.loop_edge)
+        C_node = res.T_wc_new @ invert_T_batch(job.T_wc_old)
+        C = np.broadcast_to(np.eye(4), (len(kfs), 4, 4)).copy()
+        C[job.alive] = C_node
+        C[job.alive[-1] + 1:] = C_node[-1]
+        culled = np.fromiter((kf.culled for kf in kfs), bool, len(kfs))
+        C[culled] = np.eye(4)  # tombstones: their frames and points follow their parents
+        T_wc_all = np.stack([kf.T_wc for kf in kfs])
+        T_wc_all_new = C @ T_wc_all
+        for i in np.flatnonzero(~culled):
+            kfs[i].T_cw = invert_T(T_wc_all_new[i])
         correct_points(points, T_wc_all, T_wc_all_new)
-        log.info("loop closed: kf %d <-> kf %d, correction %.3f m", new.kf_id, best, float(np.linalg.norm(dT[:3, 3])))
+        log.info("loop closed: kf %d <-> kf %d, correction %.3f m", kfs[job.kf_idx].kf_id, job.best, job.correction_m)
         return True
 
     def _inconsistent(self, T_wc_old: np.ndarray, T_wc_new: np.ndarray, loop: Edge) -> str | None:
@@ -222,6 +287,9 @@ class LoopCloser:
         if shift > cl.max_shift_ratio * drift_m + 0.05:
             return f"a keyframe moved {shift:.3f} m for a loop disagreement of {before_m:.3f} m / {before_deg:.2f} deg"
         return None
+
+    def _refuse(self, kf_idx: int, best: int, why: str) -> None:
+        self._reject(kf_idx, best, why)
 
     def _reject(self, kf_idx: int, best: int, why: str) -> bool:
         self.n_rejected += 1

@@ -11,10 +11,11 @@ final_trajectory / keyframe_poses / reset / close, which must come from that thr
 Local BA runs either inline at the keyframe (`tracker.local_ba.mode: inline`: deterministic,
 the keyframe's frame pays ~100 ms) or on the LocalBAWorker thread (`thread`, the default: the
 job is cut from the map here, solved there on copies, and applied here at the start of a later
-track(); see local_mapping.py). Loop detection follows the same mode: its expensive half (the
-descriptor matching of the loop candidates) runs on the worker in thread
-mode; verification and the pose-graph correction, which rewrite keyframe poses, always run
-here. No map state is shared, so the map needs no lock.
+track(); see local_mapping.py). Loop closing follows the same mode: its expensive parts (the
+descriptor matching of the loop candidates, then a verified loop's pose-graph solve on a
+snapshot of the keyframe poses) run on the worker in thread mode; verification and applying
+the correction, which read and rewrite the map, always run here. No map state is shared, so
+the map needs no lock.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from rgs_edge.tracking.local_map import (KeyframeData, MapPoints, alive_indices,
                                          cull_points, fuse_by_projection, merge_points, new_point_candidates,
                                          select_local_kfs)
 from rgs_edge.tracking.local_mapping import LocalBAWorker
-from rgs_edge.tracking.loop_closing import LoopCloser
+from rgs_edge.tracking.loop_closing import LoopCloser, LoopScoreJob, PoseGraphJob, PoseGraphResult
 from rgs_edge.tracking.matching import match_projection, predict_octave
 from rgs_edge.tracking.pose_guard import find_spike, resolved_better
 from rgs_edge.tracking.pose_opt import MotionPrior, Observations, pnp_ransac, refine_best_start
@@ -83,6 +84,7 @@ class OrbTracker:
             self._ba_worker.wait()  # a job cut from the old map: drop its result
         self._ba_pending = False  # a keyframe's BA is due but waits for the worker
         self._loop_pending = None  # a LoopScoreJob due (the newest keyframe's) waiting for the worker
+        self._graph_pending: PoseGraphJob | None = None  # a verified loop's graph waiting for the worker
         self._pose_epoch = 0  # bumped when a loop rewrites keyframe poses: older BA jobs are stale
         self.n_ba_applied = 0
         self.n_ba_dropped = 0
@@ -137,7 +139,8 @@ class OrbTracker:
         due after it) and apply them."""
         self.upkeep()
         while self._ba_worker is not None and not self._ba_worker.closed and (
-                self._ba_worker.busy or self._ba_pending or self._loop_pending is not None):
+                self._ba_worker.busy or self._ba_pending or self._loop_pending is not None
+                or self._graph_pending is not None):
             self._collect_ba(block=True)
 
     def counts(self) -> dict[str, int]:
@@ -610,8 +613,13 @@ class OrbTracker:
 
     # ------------------------------------------------------------------ local BA thread hand-off
     def _submit_ba(self) -> None:
-        """Give the idle worker the job due: the newest window's BA first, then loop scoring."""
+        """Give the idle worker the job due: a verified loop's graph first (the map drifts until
+        it is applied), then the newest window's BA, then loop scoring."""
         if self._ba_worker.busy or self._ba_worker.closed:
+            return
+        if self._graph_pending is not None:
+            job, self._graph_pending = self._graph_pending, None
+            self._ba_worker.submit(job, self._pose_epoch)
             return
         if self._ba_pending:
             self._ba_pending = False
@@ -630,8 +638,10 @@ class OrbTracker:
             job, res, epoch = done
             if not self.kfs:
                 pass  # reset since: the job belongs to the old map
+            elif isinstance(job, PoseGraphJob):
+                self._apply_loop(job, res)
             elif not isinstance(job, LocalBAJob):
-                self._close_loop(job, res)
+                self._verify_loop(job, res)
             elif (why := job_problem(job) or result_problem(res)) is not None:
                 self.n_ba_rejected += 1
                 log.warning("local BA skipped: %s (map unchanged)", why)
@@ -644,11 +654,18 @@ class OrbTracker:
                 self.n_ba_dropped += 1
         self._submit_ba()
 
-    def _close_loop(self, job, scores: np.ndarray) -> None:
-        """Verify the best-scored candidate and correct (tracker thread: rewrites every pose)."""
+    def _verify_loop(self, job: LoopScoreJob, scores: np.ndarray) -> None:
+        """Verify the best-scored candidate (tracker thread: it reads the map) and hand its pose
+        graph to the worker: the solve no longer stalls tracking when a loop closes."""
         self.n_loop_checks += 1
         found = self._loop.verify(self.kfs, self.points, self.K, job, scores)
-        if found is not None and self._loop.close(self.kfs, self.points, job.new_kf, *found):
+        if found is not None:
+            self._graph_pending = self._loop.graph_job(self.kfs, job.new_kf, *found)
+
+    def _apply_loop(self, job: PoseGraphJob, res: PoseGraphResult) -> None:
+        """Correct keyframes, points and the frames that follow them (tracker thread: it
+        rewrites every pose; BA jobs built before are stale)."""
+        if self._loop.apply(self.kfs, self.points, job, res):
             self.n_loops += 1
             self._pose_epoch += 1
             self._map_epoch += 1

@@ -153,3 +153,30 @@ def test_loop_closure_still_works_with_culling(slow_seq):
     assert len(traj) == 360 and all(r.state == TrackState.OK for r in res)
     assert not any(tr.kfs[k].culled for k in tr._loop.pinned())  # loop edges keep their keyframes
     assert ate < 0.02
+
+
+def test_loop_closure_on_the_local_mapping_thread(slow_seq, monkeypatch):
+    """Thread mode: the verified loop's pose graph is solved on the worker, and the keyframes
+    and frames tracked while it was solved follow the correction."""
+    import threading
+
+    import rgs_edge.tracking.local_mapping as lm
+
+    solved_on = []
+    solve = lm.solve_pose_graph
+
+    def recording(job):
+        solved_on.append(threading.current_thread().name)
+        return solve(job)
+
+    monkeypatch.setattr(lm, "solve_pose_graph", recording)
+    cfg = _cfg(True, min_kf_gap=4, every_n_kfs=1, min_correction_m=0.0)
+    cfg = dataclasses.replace(cfg, local_ba=dataclasses.replace(cfg.local_ba, mode="thread"))
+    tr, res, traj, ate = _run(slow_seq, cfg, n=360)
+    tr.close()
+    c = tr.counts()
+    assert c["loop_closures"] >= 1, c
+    assert solved_on and set(solved_on) == {"rgs-local-ba"}
+    assert len(traj) == 360 and all(r.state == TrackState.OK for r in res)
+    assert not any(tr.kfs[k].culled for k in tr._loop.pinned())
+    assert ate < 0.02

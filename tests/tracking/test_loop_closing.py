@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rgs_edge.core.geometry import invert_T, make_T, se3_exp, so3_exp
+from rgs_edge.core.geometry import invert_T, invert_T_batch, make_T, se3_exp, so3_exp
 from rgs_edge.tracking.local_map import MapPoints
 from rgs_edge.tracking.loop_closing import correct_points, loop_candidates
 from rgs_edge.tracking.pose_graph import Edge, edge_residual, optimize_pose_graph
@@ -189,3 +189,66 @@ def test_pose_graph_solves_as_the_per_edge_residuals_say():
     got = optimize_pose_graph(T_est, edges, fixed=0)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
     assert np.abs(got[:, :3, 3] - T_true[:, :3, 3]).max() < 1e-3 < np.abs(T_est[:, :3, 3] - T_true[:, :3, 3]).max()
+
+
+# -- the pose graph solved off the tracker thread: built now, applied later --------------------
+def test_loop_graph_applied_later_keeps_what_changed_meanwhile():
+    """A keyframe refined while the graph was solved keeps its refinement, and a keyframe added
+    meanwhile (with its points) follows the newest node's correction."""
+    from rgs_edge.tracking.local_map import KeyframeData
+    from rgs_edge.tracking.loop_closing import LoopCloser, solve_pose_graph
+
+    cfg, kfs, pts = _chain()
+    lc = LoopCloser(cfg)
+    T_wc_loop = kfs[5].T_wc @ make_T(np.eye(3), [0.05, 0, 0])
+    job = lc.graph_job(kfs, 5, 0, invert_T(T_wc_loop))
+    assert job is not None and job.alive.tolist() == list(range(6))
+    assert lc.pinned() == {0, 5}  # the loop's keyframes are not culled while it is solved
+    assert lc.graph_job(kfs, 5, 0, invert_T(T_wc_loop)) is None  # one graph at a time
+    refine = make_T(so3_exp(np.array([0, 0.001, 0])), [0.0, 0.002, 0])
+    kfs[3].T_cw = invert_T(kfs[3].T_wc @ refine)  # a local BA applied meanwhile
+    T_wc_3, T_wc_5 = kfs[3].T_wc.copy(), kfs[5].T_wc.copy()
+    T_wc_6 = kfs[5].T_wc @ make_T(np.eye(3), [0.2, 0, 0])
+    kfs.append(KeyframeData(6, 60, 6.0, invert_T(T_wc_6), None, np.full(0, -1, np.int64), np.zeros(0, np.int64)))
+    p6 = np.array([[1.5, 0.1, 2.0]])
+    pts.add(p6, np.zeros((1, 32), np.uint8), 6, np.ones(1), np.zeros(1, int))
+
+    res = solve_pose_graph(job)
+    assert lc.apply(kfs, pts, job, res)
+    C = res.T_wc_new @ invert_T_batch(job.T_wc_old)
+    assert np.allclose(kfs[3].T_wc, C[3] @ T_wc_3)
+    assert np.allclose(kfs[5].T_wc, C[5] @ T_wc_5) and np.allclose(kfs[5].T_wc, res.T_wc_new[5])
+    assert np.allclose(kfs[6].T_wc, C[5] @ T_wc_6)
+    assert np.allclose(pts.p_w[2], C[5][:3, :3] @ p6[0] + C[5][:3, 3])
+    assert np.linalg.norm(kfs[5].T_wc[:3, 3] - T_wc_loop[:3, 3]) < 0.03
+    assert len(lc.loop_edges) == 1 and lc.pinned() == {0, 5}
+
+
+def test_loop_graph_refused_when_its_keyframe_went_meanwhile():
+    from rgs_edge.tracking.loop_closing import LoopCloser, solve_pose_graph
+
+    cfg, kfs, pts = _chain()
+    lc = LoopCloser(cfg)
+    job = lc.graph_job(kfs, 5, 0, invert_T(kfs[5].T_wc @ make_T(np.eye(3), [0.05, 0, 0])))
+    before = _snapshot(kfs, pts)
+    kfs[5].culled = True
+    assert not lc.apply(kfs, pts, job, solve_pose_graph(job))
+    assert "culled" in lc.last_rejection and lc.loop_edges == [] and lc.pinned() == set()
+    after = _snapshot(kfs, pts)
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+
+
+def test_pose_graph_job_runs_on_the_local_mapping_worker():
+    from rgs_edge.tracking.local_mapping import LocalBAWorker
+    from rgs_edge.tracking.loop_closing import LoopCloser, PoseGraphResult, solve_pose_graph
+
+    cfg, kfs, pts = _chain()
+    job = LoopCloser(cfg).graph_job(kfs, 5, 0, invert_T(kfs[5].T_wc @ make_T(np.eye(3), [0.05, 0, 0])))
+    worker = LocalBAWorker(np.eye(3))
+    try:
+        worker.submit(job, "tag")
+        done_job, res, tag = worker.wait(timeout_s=30)
+    finally:
+        worker.close()
+    assert done_job is job and tag == "tag" and isinstance(res, PoseGraphResult) and res.problem is None
+    assert np.allclose(res.T_wc_new, solve_pose_graph(job).T_wc_new)
