@@ -482,7 +482,8 @@ class MaskScheduler:
                               flow_min_eig=self.cfg.motion.flow_min_eig,
                               flow_surface_fraction=self.cfg.motion.flow_surface_fraction,
                               flow_fb_px=self.cfg.motion.flow_fb_px,
-                              flow_preset=self.cfg.motion.flow_preset)
+                              flow_preset=self.cfg.motion.flow_preset,
+                              flow_from_prediction=self.cfg.motion.flow_from_prediction)
             self._motion_cache = (L, mov)
         mov = self._motion_cache[1]
         if L == frame.frame_id:

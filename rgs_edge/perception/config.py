@@ -246,6 +246,11 @@ class MotionConfig:
     # DIS optical-flow preset of the flow test: "medium" or "fast" (about half the CPU per flow
     # at the check's resolution, coarser patches).
     flow_preset: Literal["fast", "medium"] = "medium"
+    # The flow starts from the flow the tracked pose predicts for a static world, not from
+    # zero: from zero DIS takes a periodic texture's (a brick wall's) match one period off
+    # once the camera moves over half a period between the check's frames, consistently both
+    # ways, and the wall "moves" (perception/motion_flow.py).
+    flow_from_prediction: bool = True
     # surface_fraction for regions found by the flow test: their seeds cover a moving face
     # broadly, and a lower value lets stray seeds beside the object take the floor along.
     flow_surface_fraction: float = 0.1

@@ -36,11 +36,12 @@ DEBIAS_MIN_PIXELS = 100
 DIS_PRESETS = {"fast": cv2.DISOPTICAL_FLOW_PRESET_FAST, "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
 
 
-def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium") -> np.ndarray:
+def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium",
+               init: np.ndarray | None = None) -> np.ndarray:
     """(H,W,2) float32 flow (dx, dy) px: gray_cur(y, x) ~ gray_ref(y + dy, x + dx).
-    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half); the
-    images are checked by dis_flow.dis_calc."""
-    return dis_calc(cv2.DISOpticalFlow_create(DIS_PRESETS[preset]), gray_cur, gray_ref)
+    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half), started
+    from init (H,W,2) float32 (None = zero); the images are checked by dis_flow.dis_calc."""
+    return dis_calc(cv2.DISOpticalFlow_create(DIS_PRESETS[preset]), gray_cur, gray_ref, init)
 
 
 def predicted_flow(depth_cur_m: np.ndarray, T_ref_cur: np.ndarray, K: np.ndarray, proj=None) -> np.ndarray:
@@ -101,19 +102,29 @@ def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np.ndarray,
                      T_ref_cur: np.ndarray, K: np.ndarray, min_eig: float,
                      debias: bool = True, fb_max_px: float = 0.0, proj=None,
-                     preset: str = "medium") -> np.ndarray:
+                     preset: str = "medium", from_prediction: bool = True) -> np.ndarray:
     """(H,W) float32 magnitude (px, at this resolution) of observed minus predicted flow from the
     current to the reference frame; NaN where undecidable (no depth, out of view, no texture,
     and with fb_max_px > 0 a forward-backward error above it: forward_backward_error).
-    debias removes the median residual vector first (tracked-pose error is a near-uniform shift)."""
+    debias removes the median residual vector first (tracked-pose error is a near-uniform shift).
+    from_prediction: the flow starts from the predicted one (forward; its negative backward),
+    not from zero: on a periodic texture (a brick wall) DIS from zero takes the match one
+    period off whenever the camera's motion is over half a period, consistently both ways, so
+    the forward-backward check passes it and the static wall "moves" by a period."""
     check_image_pair("flow gray/depth", gray_cur, depth_cur_m)
     check_array("flow depth_cur_m", depth_cur_m, (None, None), np.float32)
-    obs = dense_flow(gray_cur, gray_ref, preset)
-    u, v, z = proj if proj is not None else project_depth_dense(depth_cur_m, T_ref_cur, K)
+    if proj is None:
+        proj = project_depth_dense(depth_cur_m, T_ref_cur, K)
+    init = init_back = None
+    if from_prediction:
+        init = np.nan_to_num(predicted_flow(depth_cur_m, T_ref_cur, K, proj), nan=0.0)
+        init_back = -init
+    obs = dense_flow(gray_cur, gray_ref, preset, init)
+    u, v, z = proj
     ok = textured(gray_cur, min_eig)
     if fb_max_px > 0:
         with np.errstate(invalid="ignore"):  # NaN (left the image) compares False
-            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset)) <= np.float32(fb_max_px)
+            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset, init_back)) <= np.float32(fb_max_px)
     # Observed minus predicted flow, the decidable pixels (depth, in view) and the debias median
     # in one pass (motion_kernels.flow_residual)
     return flow_residual(obs, u, v, z, ok, DEBIAS_MAX_PX, DEBIAS_MIN_PIXELS, debias)

@@ -6,9 +6,11 @@ import json
 import subprocess
 import sys
 
+import cv2
+import numpy as np
 import pytest
 
-from rgs_edge.perception.dis_flow import dis_transposed
+from rgs_edge.perception.dis_flow import dis_calc, dis_transposed
 
 # Short-and-wide shapes OpenCV's DIS crashed on (SIGSEGV, OpenCV 5.1: the box of a region along
 # the image's bottom edge did, mid-run), their neighbours, tall-and-narrow and tiny ones.
@@ -54,3 +56,23 @@ def test_shapes_dis_handles_go_to_it_as_they_are(shape):
 @pytest.mark.parametrize("shape", [(15, 40), (31, 80), (5, 300), (16, 640)])
 def test_short_wide_shapes_go_transposed(shape):
     assert dis_transposed(*shape)
+
+
+@pytest.mark.parametrize("shape", [(14, 80), (10, 10), (60, 80)])  # transposed, padded, as it is
+def test_initial_flow_reaches_dis_on_every_shape(shape):
+    """A 12 px periodic texture shifted 7 px: from zero DIS misses the shift (the stripes match
+    near zero too), started from it DIS keeps it: the start flow went in, components unswapped."""
+    h, w = shape
+    xx = np.arange(w + 24)[None, :].repeat(h + 24, 0)
+    tex = (127 + 80 * np.sin(2 * np.pi * xx / 12)).astype(np.uint8)
+    a = np.ascontiguousarray(tex[12:12 + h, 12:12 + w])
+    b = np.ascontiguousarray(tex[12:12 + h, 5:5 + w])  # b(x + 7) = a(x)
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    init = np.zeros((h, w, 2), np.float32)
+    init[..., 0] = 7.0
+    f = dis_calc(dis, a, b, init)
+    assert f.shape == (h, w, 2)
+    assert abs(np.median(f[..., 0]) - 7.0) < 1.0 and abs(np.median(f[..., 1])) < 1.0
+    assert init[..., 0].min() == 7.0  # the caller's start flow is not written into
+    fresh = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)  # DIS keeps its last flow
+    assert abs(np.median(dis_calc(fresh, a, b)[..., 0]) - 7.0) > 3.0

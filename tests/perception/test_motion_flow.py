@@ -131,3 +131,29 @@ def test_fb_check_drops_verdicts_of_a_wrong_match():
     fb = flow_residual_px(g_c, g_r, d, np.eye(4), K, 1e-3, debias=False, fb_max_px=0.5)
     inner = (slice(45, 75), slice(65, 95))
     assert np.isfinite(fb[inner]).mean() < 0.5 * np.isfinite(plain[inner]).mean()
+
+
+def test_periodic_wall_matched_from_the_predicted_flow():
+    """A brick-like wall with a 12 px period, the camera moved so that the wall shifts 7 px (over
+    half a period): DIS from zero flow takes the match one period off in both directions (the
+    forward-backward check passes it) and the static wall "moves" ~12 px; started from the
+    flow the pose predicts it finds the true match."""
+    h, w, fx, z = 120, 160, 500.0, 2.0
+    yy, xx = np.mgrid[0:h, 0:w]
+    tex = 127 + 60 * np.sin(2 * np.pi * xx / 12) + 40 * np.sin(2 * np.pi * yy / 9)
+    g_c = cv2.GaussianBlur(tex.astype(np.uint8), (3, 3), 0)
+    g_r = np.roll(g_c, 7, axis=1)  # ref(x + 7) = cur(x)
+    Kw = np.array([[fx, 0, w / 2], [0, fx, h / 2], [0, 0, 1]])
+    depth = np.full((h, w), z, np.float32)
+    T_ref_cur = np.eye(4)
+    T_ref_cur[0, 3] = 7 * z / fx  # a cur point lands 7 px to the right in ref
+    inner = np.zeros((h, w), bool)
+    inner[20:-20, 20:-30] = True  # off the border and the rolled-in columns
+    kw = dict(fb_max_px=0.5)
+    from_zero = flow_residual_px(g_c, g_r, depth, T_ref_cur, Kw, 1e-4, from_prediction=False, **kw)
+    from_pred = flow_residual_px(g_c, g_r, depth, T_ref_cur, Kw, 1e-4, from_prediction=True, **kw)
+    assert np.isfinite(from_pred[inner]).mean() > 0.8
+    assert np.nanmedian(from_pred[inner]) < 0.5
+    # from zero, the pixels decided say the wall moved by about a period
+    decided = np.isfinite(from_zero[inner])
+    assert decided.mean() > 0.5 and np.median(from_zero[inner][decided]) > 6.0
