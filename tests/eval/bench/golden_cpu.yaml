@@ -24,6 +24,8 @@ perception:
   motion:
     flow_px: 0.0
     downscale: 4
+    # the flow test (on in some rows) started from zero flow, as the golden commits ran it
+    flow_from_prediction: false
   # masks untrimmed, as the golden commits made them
   trim:
     behind_m: 0.0
