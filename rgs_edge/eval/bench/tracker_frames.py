@@ -3,10 +3,12 @@
 For each pose whose error (after the SE(3) alignment of the ATE) is above a threshold, the masks
 the run used (OUT/masks/, --save-masks) are compared with the ground truth (masks_gt/) on that
 frame and the frames just before it (a pose goes wrong when the tracker takes a moving object's
-features for the scene, and that error stays a few frames): the worst recall in that window
-names the miss, how much of the missed area lies in a band along the image edge says whether it
-was a person entering or leaving the view, and the static area masked says whether the mask
-starved the tracker instead. A picture per frame (frame | the run's mask | ground-truth mask,
+features for the scene, and that error stays a few frames): the frame of that window whose mask
+left the tracker the largest share of moving pixels names the miss (with people filling most of
+the view, a mask missing 5 % of them can leave the tracker a view one fifth dynamic: recall
+alone called that "near ground truth"), how much of the missed area lies in a band along the
+image edge says whether it was a person entering or leaving the view, and the static area
+masked says whether the mask starved the tracker instead. A picture per frame (frame | the run's mask | ground-truth mask,
 missed dynamic pixels red) goes beside the figures.
 """
 
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -24,24 +27,38 @@ from rgs_edge.core.checks import check_array, check_image_pair
 EDGE_BAND_PX = 32
 # Frames before a far-off frame whose masks may have caused it.
 WINDOW_FRAMES = 5
-# Below this recall, a frame's mask "missed" dynamic pixels; above this static fraction it
-# "starved" the tracker.
+# Below this recall, or with at least this share of the pixels it leaves unmasked dynamic, a
+# frame's mask "missed" dynamic pixels; above this static fraction it "starved" the tracker.
 MISS_RECALL = 0.9
+MISS_LEFT = 0.1
 STARVED_STATIC = 0.25
+
+
+class MaskMiss(NamedTuple):
+    """What a frame's mask missed: recall (nan without dynamic pixels), missed dynamic px, the
+    share of them within EDGE_BAND_PX of the image edge, and their share of the pixels the mask
+    leaves unmasked (what the tracker sees)."""
+
+    recall: float
+    missed_px: int
+    edge_fraction: float
+    left_fraction: float
 
 
 @dataclass(frozen=True, slots=True)
 class FarFrame:
     """One frame above the threshold. The mask figures are those of `worst`, the frame of the
-    window with the lowest recall (the frame itself when no frame before it missed more)."""
+    window whose mask left the tracker the largest share of dynamic pixels (the frame itself
+    when no frame before it left more)."""
 
     name: str  # the frame's name (rgb timestamp), as its mask files
     index: int  # position in the sequence
     error_cm: float
-    worst: str  # name of the window's frame with the lowest recall
+    worst: str  # name of the window's frame whose mask left the largest share of dynamic pixels
     recall: float  # of `worst` (nan: no dynamic pixel in the whole window)
     missed_px: int
     missed_edge_fraction: float  # of missed_px, the share within EDGE_BAND_PX of the image edge
+    missed_left_fraction: float  # missed_px / the pixels `worst`'s mask leaves unmasked
     static_masked_fraction: float  # of the frame itself: static pixels masked / image
     why: str
     picture: str | None  # the PNG's path
@@ -58,34 +75,35 @@ def edge_band(h: int, w: int, px: int = EDGE_BAND_PX) -> np.ndarray:
     return band
 
 
-def mask_miss(pred: np.ndarray | None, gt: np.ndarray) -> tuple[float, int, float]:
-    """pred (H,W) bool or None (nothing masked), gt (H,W) bool -> (recall (nan without dynamic
-    pixels), missed dynamic px, share of them in the edge band)."""
+def mask_miss(pred: np.ndarray | None, gt: np.ndarray) -> MaskMiss:
+    """pred (H,W) bool or None (nothing masked), gt (H,W) bool -> MaskMiss."""
     check_array("mask_miss gt", gt, (None, None), np.bool_)
     p = np.zeros_like(gt) if pred is None else pred
     check_image_pair("mask_miss pred/gt", p, gt)
     n_gt = int(np.count_nonzero(gt))
     if n_gt == 0:
-        return float("nan"), 0, 0.0
+        return MaskMiss(float("nan"), 0, 0.0, 0.0)
     missed = gt & ~p
     n = int(np.count_nonzero(missed))
     edge = int(np.count_nonzero(missed & edge_band(*gt.shape))) / n if n else 0.0
-    return 1.0 - n / n_gt, n, edge
+    return MaskMiss(1.0 - n / n_gt, n, edge, n / max(int(np.count_nonzero(~p)), 1))
 
 
-def explain(recall: float, missed_px: int, edge_fraction: float, static_fraction: float,
-            worst: str, name: str) -> str:
-    """One line: why a frame is far off, from its window's mask figures."""
-    if np.isnan(recall):
+def explain(miss: MaskMiss, static_fraction: float, worst: str, name: str) -> str:
+    """One line: why a frame is far off, from its window's mask figures (miss: of frame
+    `worst`; static_fraction: of frame `name`)."""
+    if np.isnan(miss.recall):
         return "no dynamic pixel in view: tracking drift, not a mask miss"
-    where = "at the image edge" if edge_fraction >= 0.5 else "inside the image"
+    where = "at the image edge" if miss.edge_fraction >= 0.5 else "inside the image"
     at = "" if worst == name else f" (frame {worst}, before it)"
-    if recall < MISS_RECALL:
-        return (f"mask missed {100 * (1 - recall):.0f} % of the dynamic pixels{at}: {missed_px} px, "
-                f"{100 * edge_fraction:.0f} % of them {where}")
+    if miss.recall < MISS_RECALL or miss.left_fraction >= MISS_LEFT:
+        return (f"mask missed {100 * (1 - miss.recall):.0f} % of the dynamic pixels{at}: {miss.missed_px} px, "
+                f"{100 * miss.left_fraction:.0f} % of what it left the tracker, "
+                f"{100 * miss.edge_fraction:.0f} % of them {where}")
     if static_fraction > STARVED_STATIC:
         return f"mask covers {100 * static_fraction:.0f} % of the static image: the tracker starved of features"
-    return f"masks near ground truth (recall {recall:.2f}{at}): tracking error, not a mask miss"
+    return (f"masks near ground truth (recall {miss.recall:.2f}, {100 * miss.left_fraction:.0f} % of what "
+            f"they left the tracker dynamic{at}): tracking error, not a mask miss")
 
 
 def picture(rgb: np.ndarray, pred: np.ndarray | None, gt: np.ndarray) -> np.ndarray:
@@ -139,13 +157,13 @@ def far_frames(seq: Path, run: Path, t_s: np.ndarray, err_cm: np.ndarray, thr_cm
             continue
         i = int(np.argmin(np.abs(ts - t)))
         name = names[i]
-        worst, worst_fig = name, (float("nan"), 0, 0.0)
+        worst, worst_fig = name, MaskMiss(float("nan"), 0, 0.0, 0.0)
         for j in range(i, max(0, i - window) - 1, -1):  # ties: the nearest frame
             p, g = masks(names[j])
             if g is None:
                 continue
             fig = mask_miss(p, g)
-            if not np.isnan(fig[0]) and (np.isnan(worst_fig[0]) or fig[0] < worst_fig[0]):
+            if not np.isnan(fig.recall) and (np.isnan(worst_fig.recall) or fig.left_fraction > worst_fig.left_fraction):
                 worst, worst_fig = names[j], fig
         p, g = masks(name)
         static = float(np.count_nonzero(p & ~g)) / g.size if p is not None and g is not None else 0.0
@@ -160,6 +178,6 @@ def far_frames(seq: Path, run: Path, t_s: np.ndarray, err_cm: np.ndarray, thr_cm
                 png = Path(pictures) / f"{run.name}_{name}.png"
                 atomic_write_bytes(png, buf.tobytes())
                 png = str(png)
-        out.append(FarFrame(name, i, float(e), worst, worst_fig[0], worst_fig[1], worst_fig[2], static,
-                            explain(worst_fig[0], worst_fig[1], worst_fig[2], static, worst, name), png))
+        out.append(FarFrame(name, i, float(e), worst, worst_fig.recall, worst_fig.missed_px, worst_fig.edge_fraction,
+                            worst_fig.left_fraction, static, explain(worst_fig, static, worst, name), png))
     return out

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from rgs_edge.errors import ShapeError
-from rgs_edge.eval.bench.tracker_frames import (EDGE_BAND_PX, edge_band, explain, far_frames, mask_miss,
-                                                picture)
+from rgs_edge.eval.bench.tracker_frames import (EDGE_BAND_PX, MaskMiss, edge_band, explain, far_frames,
+                                                mask_miss, picture)
 
 
 def _box(h, w, y0, y1, x0, x1):
@@ -20,9 +20,10 @@ def _box(h, w, y0, y1, x0, x1):
 def test_mask_miss_counts_missed_pixels_and_their_share_at_the_edge():
     gt = _box(60, 80, 10, 50, 60, 80)  # a person cut by the right edge
     pred = _box(60, 80, 10, 50, 40, 70)  # masked the inner half only
-    rec, n, edge = mask_miss(pred, gt)
+    rec, n, edge, left = mask_miss(pred, gt)
     assert n == 40 * 10 and rec == pytest.approx(0.5)
     assert edge == pytest.approx(1.0)  # every missed column is within the band of the edge
+    assert left == pytest.approx(400 / (60 * 80 - 40 * 30))  # of what the mask leaves unmasked
     assert mask_miss(None, gt)[:2] == (0.0, 800)
     assert np.isnan(mask_miss(pred, np.zeros_like(gt))[0])
     with pytest.raises(ShapeError):
@@ -35,11 +36,16 @@ def test_edge_band_is_the_border_strip():
 
 
 def test_explain_names_the_miss_the_starved_tracker_or_tracking():
-    assert "missed 50 %" in explain(0.5, 400, 1.0, 0.01, "a", "a") and "image edge" in explain(0.5, 400, 1.0, 0.01, "a", "a")
-    assert "before it" in explain(0.5, 400, 0.1, 0.01, "a", "b") and "inside" in explain(0.5, 400, 0.1, 0.01, "a", "b")
-    assert "starved" in explain(0.99, 10, 0.0, 0.4, "a", "a")
-    assert "tracking error" in explain(0.99, 10, 0.0, 0.02, "a", "a")
-    assert "drift" in explain(float("nan"), 0, 0.0, 0.0, "a", "a")
+    at_edge = explain(MaskMiss(0.5, 400, 1.0, 0.05), 0.01, "a", "a")
+    assert "missed 50 %" in at_edge and "image edge" in at_edge
+    before = explain(MaskMiss(0.5, 400, 0.1, 0.05), 0.01, "a", "b")
+    assert "before it" in before and "inside" in before
+    assert "starved" in explain(MaskMiss(0.99, 10, 0.0, 0.001), 0.4, "a", "a")
+    assert "tracking error" in explain(MaskMiss(0.99, 10, 0.0, 0.001), 0.02, "a", "a")
+    assert "drift" in explain(MaskMiss(float("nan"), 0, 0.0, 0.0), 0.0, "a", "a")
+    # people filling the view: 5 % of them missed is a fifth of what the tracker sees
+    crowded = explain(MaskMiss(0.95, 15000, 0.8, 0.2), 0.05, "a", "a")
+    assert "missed 5 %" in crowded and "20 % of what it left the tracker" in crowded
 
 
 def test_picture_shows_frame_the_run_mask_with_misses_red_and_ground_truth():
@@ -72,6 +78,7 @@ def test_far_frames_explain_each_frame_above_the_threshold_from_the_window(tmp_p
     got = far_frames(seq, run, t_s, err, 2.0, pics, window=2)
     assert [f.index for f in got] == [5, 7]
     assert got[0].worst == names[4] and got[0].recall == 0.0 and got[0].missed_px == 400
+    assert got[0].missed_left_fraction == pytest.approx(400 / (40 * 60))
     assert "missed 100 %" in got[0].why and "before it" in got[0].why
     assert got[1].recall == 1.0 and "tracking error" in got[1].why  # frame 4 is out of its window
     for f in got:
