@@ -41,8 +41,13 @@ def loop_candidates(alive: np.ndarray | int, new_kf: int, min_gap: int, cap: int
 
 def correct_points(points: MapPoints, T_wc_old: np.ndarray, T_wc_new: np.ndarray) -> None:
     """Move each map point with its reference keyframe: p <- T_wc_new[ref] T_cw_old[ref] p."""
+    move_points(points, T_wc_new @ invert_T_batch(T_wc_old))
+
+
+def move_points(points: MapPoints, C: np.ndarray) -> None:
+    """Move each map point by its reference keyframe's world-frame correction C (K,4,4), one
+    per keyframe index: p <- C[ref] p."""
     n = points.n
-    C = np.einsum("kij,kjl->kil", T_wc_new, np.stack([invert_T(T) for T in T_wc_old]))
     ref = points.ref_kf[:n]
     points.p_w[:n] = np.einsum("nij,nj->ni", C[ref, :3, :3], points.p_w[:n]) + C[ref, :3, 3]
 
@@ -261,11 +266,9 @@ class LoopCloser:
         C[job.alive[-1] + 1:] = C_node[-1]
         culled = np.fromiter((kf.culled for kf in kfs), bool, len(kfs))
         C[culled] = np.eye(4)  # tombstones: their frames and points follow their parents
-        T_wc_all = np.stack([kf.T_wc for kf in kfs])
-        T_wc_all_new = C @ T_wc_all
         for i in np.flatnonzero(~culled):
-            kfs[i].T_cw = invert_T(T_wc_all_new[i])
-        correct_points(points, T_wc_all, T_wc_all_new)
+            kfs[i].T_cw = invert_T(C[i] @ kfs[i].T_wc)
+        move_points(points, C)
         log.info("loop closed: kf %d <-> kf %d, correction %.3f m", kfs[job.kf_idx].kf_id, job.best, job.correction_m)
         return True
 
