@@ -37,7 +37,7 @@ from rgs_edge.core.types import Frame, Mask
 from rgs_edge.errors import ModelError
 from rgs_edge.perception.base import Detector
 from rgs_edge.perception.config import PerceptionConfig
-from rgs_edge.perception.masks import regions_not_covered, trim_behind
+from rgs_edge.perception.masks import dilate, regions_not_covered, trim_behind
 from rgs_edge.perception.motion import combine_masks, motion_mask
 from rgs_edge.perception.pose_feedback import PoseFeedback, predict_T_wc
 from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_mask, grid_intrinsics,
@@ -102,7 +102,7 @@ class MaskScheduler:
         self._motion_cache: tuple[int, np.ndarray] | None = None
         # ... and that check on the propagation grid (the check's mask, its grid mask and mask
         # depth), kept for the frames it is carried to (offline two: it runs every 2nd frame)
-        self._motion_coarse: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._motion_coarse: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None = None
         self._motion_deferred = False  # the last due motion check waited for a detection frame
         self._pending: tuple[Frame, Future] | None = None
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="rgs-detector") \
@@ -184,6 +184,8 @@ class MaskScheduler:
             with span("perception.motion"):
                 motion = self._sane_motion(frame, self._motion(frame, poses, K, detected is not None), cls)
             if motion is not None:
+                if self.cfg.motion.dilate_px > 0:
+                    motion = dilate(motion, self.cfg.motion.dilate_px)
                 # The check's grid and its growth to surfaces spill past a moving object's outline too.
                 motion = self._trimmed(motion, frame.depth_m)
         residual = None
@@ -494,9 +496,19 @@ class MaskScheduler:
         if s > 1:
             if self._motion_coarse is None or self._motion_coarse[0] is not mov:
                 mov_s, depth_s = downscale_mask(mov, s), mask_depth(depths[L], mov, s)
+                gray_s = downscale_gray(self._gray(L, rgbs[L]), s) if self._flow is not None and \
+                    self.cfg.motion.propagate_flow else None
                 mov_s.flags.writeable = depth_s.flags.writeable = False  # shared by two frames
-                self._motion_coarse = (mov, mov_s, depth_s)
-            _, mov_s, depth_s = self._motion_coarse
+                self._motion_coarse = (mov, mov_s, depth_s, gray_s)
+            _, mov_s, depth_s, gray_s = self._motion_coarse
+            shifts = None
+            if gray_s is not None and mov_s.any():
+                # What moves moved on since frame L: each region goes where its own flow takes
+                # it, as the detector's masks do.
+                with span("perception.flow"):
+                    shifts = self._flow.shifts(gray_s, self._grid_gray(frame), mov_s)
             return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s,
-                                    frame.frame_id).dynamic
+                                    frame.frame_id, shifts=shifts,
+                                    border_cells=-(-self.cfg.propagate.border_px // s) if shifts is not None else 0,
+                                    flow_mode=self.cfg.propagate.flow_mode).dynamic
         return propagate_mask(Mask(L, mov), depths[L], T, K, frame.frame_id).dynamic

@@ -263,11 +263,21 @@ class MotionConfig:
     # the view, a small pose error flags most of the little static scene left, under
     # max_fraction of the image but all the tracker has. 1 = never reject.
     max_free_fraction: float = 1.0
+    # Margin (px) added around the motion regions, as detect.dilate_px around the class mask's:
+    # their surfaces stop short of an object's outline (the segmentation's edge band) and the
+    # regions come from the newest tracked frame, behind the object's motion. 0 = none.
+    dilate_px: int = 0
+    # Regions carried from the check's frame to later ones move with their own flow
+    # (perception.propagate.flow_mode), not only with the camera: the check runs on the newest
+    # tracked frame, schedule.pose_lag_frames and more behind. Needs perception.propagate.flow.
+    propagate_flow: bool = False
 
     def validate(self, path: str = "perception.motion") -> None:
         for key in ("region_fraction", "surface_fraction", "flow_surface_fraction", "max_fraction",
                     "max_free_fraction"):
             _check_fraction(path, key, getattr(self, key))
+        if self.dilate_px < 0:
+            raise ConfigError(f"{path}.dilate_px: must be >= 0, got {self.dilate_px}")
         for key in ("every", "ref_gap", "downscale"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{path}.{key}: must be >= 1, got {getattr(self, key)}")
@@ -418,6 +428,11 @@ class PerceptionConfig:
     still: StillConfig = StillConfig()
 
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_KEYS
+
+    def validate(self, path: str = "perception") -> None:
+        if self.motion.propagate_flow and not (self.propagate.flow and self.propagate.scale > 1):
+            raise ConfigError(f"{path}.motion.propagate_flow: needs {path}.propagate.flow true and "
+                              f"{path}.propagate.scale > 1 (the regions' flow is measured on that grid)")
 
 
 def _check_fraction(path: str, key: str, value: float) -> None:

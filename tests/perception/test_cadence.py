@@ -440,3 +440,35 @@ def test_trim_takes_the_wall_behind_the_person_out_of_detected_and_propagated_ma
         spill_p, spill_t = np.count_nonzero(p.dynamic & ~g), np.count_nonzero(t.dynamic & ~g)
         assert spill_t < 0.4 * spill_p, (t.frame_id, t.source, spill_t, spill_p)  # the wall 1.5 m behind goes
         assert np.count_nonzero(t.dynamic & g) >= 0.97 * np.count_nonzero(p.dynamic & g)  # the person stays
+
+
+def _sliding_box_masks(**motion):
+    """A textured box sliding sideways 8 cm a frame in front of the wall, the camera moving too;
+    motion check only, every 3rd tracked frame, poses reported 2 frames late: every mask is
+    the check of an older frame carried here. -> (recall, static fraction) per frame from 6."""
+    box = lambda i: Patch(2.0, -0.9 + 0.08 * i, -0.3 + 0.08 * i, -0.3, 0.3, (0, 255, 0))
+    frames, truth, poses = _sequence(16, lambda i: [WALL, box(i)])
+    cfg = PerceptionConfig(schedule=ScheduleConfig(pose_lag_frames=2), combine="motion",
+                           propagate=PropagateConfig(scale=4, flow=True, flow_mode="shift"),
+                           motion=MotionConfig(min_region_px=30, downscale=1, every=3, ref_gap=2, **motion))
+    ms = _run(MaskScheduler(cfg, None), frames, poses)
+    recall = np.array([(m.dynamic & truth[i]).sum() / truth[i].sum() for i, m in enumerate(ms)][6:])
+    static = np.array([(m.dynamic & ~truth[i]).mean() for i, m in enumerate(ms)][6:])
+    return recall, static, ms
+
+
+def test_motion_regions_carried_to_later_frames_move_with_their_own_flow():
+    """The check's regions are of a frame 2-4 frames old: carried by the camera alone they lag
+    the box; by their own flow they are where the box is now, and leave less of the wall behind it."""
+    r_cam, s_cam, _ = _sliding_box_masks()
+    r_flow, s_flow, _ = _sliding_box_masks(propagate_flow=True)
+    assert r_flow.mean() > r_cam.mean() + 0.03, (r_cam, r_flow)
+    assert s_flow.mean() <= s_cam.mean(), (s_cam, s_flow)
+
+
+def test_motion_dilate_px_adds_a_margin_around_the_motion_regions():
+    r0, _, m0 = _sliding_box_masks(propagate_flow=True)
+    r4, _, m4 = _sliding_box_masks(propagate_flow=True, dilate_px=4)
+    assert r4.mean() > r0.mean() + 0.05, (r0, r4)
+    for a, b in zip(m0, m4):  # a margin only: nothing of the undilated regions lost
+        assert not (a.dynamic & ~b.dynamic).any()

@@ -36,10 +36,11 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "detect.flush_keep_border": False, "detect.selfie.post_step": 2,
                "trim.behind_m": 0.15, "trim.band_px": 20, "trim.inner_px": 3, "trim.step": 4,
                "detect.selfie.snap_fraction": 0.5, "propagate.flow_mode": "shift", "motion.max_free_fraction": 0.5,
-               "still.enabled": False, "still.min_s": 2.0, "still.voxel_m": 0.1, "still.min_overlap": 0.5,
+               "still.enabled": True, "still.min_s": 1.0, "still.voxel_m": 0.1, "still.min_overlap": 0.5,
                "still.off_detections": 3, "still.motion_share": 0.05, "still.min_voxels": 8, "still.assoc_m": 0.5,
                "still.forget_s": 2.0, "still.step": 4, "still.max_score": 0.7,
-               "detect.memory_max_s": 0.0, "detect.memory_min_score": 0.7, "motion.flow_from_prediction": True}
+               "detect.memory_max_s": 0.0, "detect.memory_min_score": 0.7, "motion.flow_from_prediction": True,
+               "motion.propagate_flow": True, "motion.dilate_px": 8}
 
 
 def _lookup(d: dict, dotted: str):
@@ -90,8 +91,11 @@ def test_sections_load_validate_and_keep_the_scalar_selectors():
                        ("propagate.border_px=-1", "perception.propagate.border_px"),
                        ("motion.ref_gap=0", "perception.motion.ref_gap"),
                        ("detect.yolo.classes=[]", "perception.detect.yolo.classes"),
-                       ("schedule.pose_wait_s=0", "perception.schedule")):
+                       ("schedule.pose_wait_s=0", "perception.schedule"),
+                       ("motion.dilate_px=-2", "perception.motion.dilate_px")):
         with pytest.raises(ConfigError, match=where):
             load_config(None, [f"perception.{bad}"])
     with pytest.raises(ConfigError, match="unknown config key 'perception.motion.flow'"):
         load_config(None, ["perception.motion.flow=1"])
+    with pytest.raises(ConfigError, match="perception.motion.propagate_flow: needs perception.propagate.flow"):
+        load_config(None, ["perception.motion.propagate_flow=true", "perception.propagate.flow=false"])
