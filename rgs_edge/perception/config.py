@@ -276,8 +276,6 @@ class MotionConfig:
         for key in ("region_fraction", "surface_fraction", "flow_surface_fraction", "max_fraction",
                     "max_free_fraction"):
             _check_fraction(path, key, getattr(self, key))
-        if self.dilate_px < 0:
-            raise ConfigError(f"{path}.dilate_px: must be >= 0, got {self.dilate_px}")
         for key in ("every", "ref_gap", "downscale"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{path}.{key}: must be >= 1, got {getattr(self, key)}")
