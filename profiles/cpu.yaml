@@ -73,11 +73,6 @@ perception:
     # People filling most of the view leave little static scene, and a small pose error flags
     # all of it: motion regions over half of what the class mask leaves are a pose error.
     max_free_fraction: 0.5
-    # The check runs on the newest tracked frame, 2-3 frames behind: its regions are carried on
-    # with their own flow, as the detector's are, and get the class mask's margin (a moving
-    # face's surface stops short of its outline).
-    propagate_flow: true
-    dilate_px: 8
   # ... and what neither sees (a close torso without a head, in a plaid shirt that defeats
   # the flow's round trip) the tracker does: matches its pose rejects, clustered and moving
   # alike, mask their region for the next frames (perception/residual_regions.py).

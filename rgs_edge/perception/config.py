@@ -265,11 +265,13 @@ class MotionConfig:
     max_free_fraction: float = 1.0
     # Margin (px) added around the motion regions, as detect.dilate_px around the class mask's:
     # their surfaces stop short of an object's outline (the segmentation's edge band) and the
-    # regions come from the newest tracked frame, behind the object's motion. 0 = none.
+    # regions come from the newest tracked frame, behind the object's motion. 0 = none (the
+    # CPU profile's: with it dynamic-pixel recall rose, the tracker's ATE did not).
     dilate_px: int = 0
     # Regions carried from the check's frame to later ones move with their own flow
     # (perception.propagate.flow_mode), not only with the camera: the check runs on the newest
     # tracked frame, schedule.pose_lag_frames and more behind. Needs perception.propagate.flow.
+    # Off in the CPU profile, as dilate_px.
     propagate_flow: bool = False
 
     def validate(self, path: str = "perception.motion") -> None:
