@@ -100,8 +100,9 @@ class MaskScheduler:
         # Motion check: (frame_id, depth_m, rgb) of the newest frames (references, no copies).
         self._depths: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=_DEPTHS_KEPT)
         self._motion_cache: tuple[int, np.ndarray] | None = None
-        # ... and that check on the propagation grid (the check's mask, its grid mask and mask
-        # depth), kept for the frames it is carried to (offline two: it runs every 2nd frame)
+        # ... and that check on the propagation grid (the check's mask, its grid mask, mask
+        # depth and, with motion.propagate_flow, its frame's grid grey image), kept for the
+        # frames it is carried to (offline two: it runs every 2nd frame)
         self._motion_coarse: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None = None
         self._motion_deferred = False  # the last due motion check waited for a detection frame
         self._pending: tuple[Frame, Future] | None = None
