@@ -502,14 +502,15 @@ class MaskScheduler:
                 mov_s.flags.writeable = depth_s.flags.writeable = False  # shared by two frames
                 self._motion_coarse = (mov, mov_s, depth_s, gray_s)
             _, mov_s, depth_s, gray_s = self._motion_coarse
-            shifts = None
-            if gray_s is not None and mov_s.any():
-                # What moves moved on since frame L: each region goes where its own flow takes
-                # it, as the detector's masks do.
-                with span("perception.flow"):
-                    shifts = self._flow.shifts(gray_s, self._grid_gray(frame), mov_s)
-            return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s,
-                                    frame.frame_id, shifts=shifts,
-                                    border_cells=-(-self.cfg.propagate.border_px // s) if shifts is not None else 0,
+            if gray_s is None or not mov_s.any():
+                return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s,
+                                        frame.frame_id).dynamic
+            # What moves moved on since frame L: each region goes where its own flow takes it,
+            # past the image edge too, as the detector's masks do (camera motion alone carries
+            # nothing beyond the edge).
+            with span("perception.flow"):
+                shifts = self._flow.shifts(gray_s, self._grid_gray(frame), mov_s)
+            return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s, frame.frame_id,
+                                    shifts=shifts, border_cells=-(-self.cfg.propagate.border_px // s),
                                     flow_mode=self.cfg.propagate.flow_mode).dynamic
         return propagate_mask(Mask(L, mov), depths[L], T, K, frame.frame_id).dynamic

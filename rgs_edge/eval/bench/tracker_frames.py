@@ -8,8 +8,8 @@ left the tracker the largest share of moving pixels names the miss (with people 
 the view, a mask missing 5 % of them can leave the tracker a view one fifth dynamic: recall
 alone called that "near ground truth"), how much of the missed area lies in a band along the
 image edge says whether it was a person entering or leaving the view, and the static area
-masked says whether the mask starved the tracker instead. A picture per frame (frame | the run's mask | ground-truth mask,
-missed dynamic pixels red) goes beside the figures.
+masked says whether the mask starved the tracker instead. A picture per frame (frame | the run's
+mask | ground-truth mask, missed dynamic pixels red) goes beside the figures.
 """
 
 from __future__ import annotations
