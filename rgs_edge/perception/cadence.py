@@ -41,7 +41,7 @@ from rgs_edge.perception.masks import dilate, regions_not_covered, trim_behind
 from rgs_edge.perception.motion import combine_masks, motion_mask
 from rgs_edge.perception.pose_feedback import PoseFeedback, predict_T_wc
 from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_mask, grid_intrinsics,
-                                        mask_depth, propagate_coarse)
+                                        mask_depth, nearest_depth, propagate_coarse)
 from rgs_edge.perception.kept_regions import confident_parts, standing_out
 from rgs_edge.perception.residual_regions import residual_region
 from rgs_edge.perception.still_blobs import StillBlobs
@@ -502,9 +502,11 @@ class MaskScheduler:
                 mov_s.flags.writeable = depth_s.flags.writeable = False  # shared by two frames
                 self._motion_coarse = (mov, mov_s, depth_s, gray_s)
             _, mov_s, depth_s, gray_s = self._motion_coarse
+            behind = self.cfg.motion.left_behind_m
+            seen_s = nearest_depth(frame.depth_m, s) if behind > 0 and mov_s.any() else None
             if gray_s is None or not mov_s.any():
                 return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s,
-                                        frame.frame_id).dynamic
+                                        frame.frame_id, seen_s=seen_s, behind_m=behind).dynamic
             # What moves moved on since frame L: each region goes where its own flow takes it,
             # past the image edge too, as the detector's masks do (camera motion alone carries
             # nothing beyond the edge).
@@ -512,5 +514,5 @@ class MaskScheduler:
                 shifts = self._flow.shifts(gray_s, self._grid_gray(frame), mov_s)
             return propagate_coarse(mov_s, depth_s, T, grid_intrinsics(K, s), mov.shape, s, frame.frame_id,
                                     shifts=shifts, border_cells=-(-self.cfg.propagate.border_px // s),
-                                    flow_mode=self.cfg.propagate.flow_mode).dynamic
+                                    flow_mode=self.cfg.propagate.flow_mode, seen_s=seen_s, behind_m=behind).dynamic
         return propagate_mask(Mask(L, mov), depths[L], T, K, frame.frame_id).dynamic

@@ -89,6 +89,43 @@ def mask_depth(depth_m: np.ndarray, dynamic: np.ndarray, s: int) -> np.ndarray:
     return out
 
 
+def nearest_depth(depth_m: np.ndarray, s: int) -> np.ndarray:
+    """(H,W) float32 depth -> (ceil(H/s), ceil(W/s)) float32: the nearest valid depth in each
+    cell (for even s, of every 2nd pixel both ways, as mask_depth), 0 where the cell has none."""
+    check_array("nearest_depth depth_m", depth_m, (None, None), np.float32)
+    if s == 1:
+        return np.array(depth_m, np.float32, copy=True)
+    h, w = depth_m.shape
+    hs, ws = grid_shape(h, w, s)
+    step = 2 if s % 2 == 0 else 1
+    d = depth_m[step // 2::step, step // 2::step]
+    c = s // step
+    far = np.where(d > 0, d, np.float32(np.inf)).astype(np.float32, copy=False)
+    if far.shape != (hs * c, ws * c):
+        far = cv2.copyMakeBorder(far, 0, hs * c - far.shape[0], 0, ws * c - far.shape[1], cv2.BORDER_CONSTANT,
+                                 value=float(np.inf))
+    # min over each cell's c x c samples: a min filter anchored at the cell's first sample, read
+    # at every c-th (10x cheaper than a min over a reshaped view)
+    near = np.ascontiguousarray(cv2.erode(far, np.ones((c, c), np.uint8), anchor=(0, 0))[::c, ::c])
+    near[np.isinf(near)] = 0
+    return near
+
+
+def left_behind(u: np.ndarray, v: np.ndarray, z: np.ndarray, seen_s: np.ndarray, behind_m: float) -> np.ndarray:
+    """(N,) bool: the carried samples (u, v (N,) grid cells, z (N,) m, their depth where they
+    were carried) whose cell shows nothing nearer than z + behind_m * max(1, z / 1 m) in the
+    frame they were carried to (seen_s (Hs,Ws): its nearest_depth, 0 = no depth): the object
+    moved on and the background it hid is in view. Samples outside the grid, or on a cell
+    without depth, are never left behind (undecidable)."""
+    h, w = seen_s.shape
+    ui, vi = np.rint(u), np.rint(v)
+    with np.errstate(invalid="ignore"):
+        inside = np.isfinite(ui) & np.isfinite(vi) & (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    seen = np.zeros(u.shape, np.float64)
+    seen[inside] = seen_s[vi[inside].astype(np.int64), ui[inside].astype(np.int64)]
+    return inside & (seen > 0) & (seen > z + behind_m * np.maximum(1.0, z))
+
+
 def grid_intrinsics(K: np.ndarray, s: int) -> np.ndarray:
     """K (3,3) of the full image -> K of the grid (cell j's centre is full pixel j*s + (s-1)/2)."""
     check_array("K", K, (3, 3))
@@ -184,12 +221,13 @@ def shift_regions(rs: RegionShifts) -> np.ndarray:
 
 
 def warp_cells(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_cur: np.ndarray,
-               K_s: np.ndarray) -> np.ndarray:
+               K_s: np.ndarray, seen_s: np.ndarray | None = None, behind_m: float = 0.0) -> np.ndarray:
     """Warp a coarse mask (Hs,Ws) bool with its depth (Hs,Ws) float32 by T_prev_cur on the grid
     of intrinsics K_s, splatted to the cells the samples land in, cracks closed. Cells on the
     mask's edge are warped as four samples each (a cell the motion magnifies still covers its
     footprint there), interior cells as their centre (the closing fills between them).
-    A mask with no valid depth stays where it is."""
+    seen_s (Hs,Ws) float32 with behind_m > 0: the nearest_depth of the frame the mask is
+    carried to; samples left_behind there are dropped. A mask with no valid depth stays where it is."""
     if not coarse_prev.any():
         return coarse_prev.copy()
     d = fill_mask_depth(depth_prev_s, coarse_prev)
@@ -206,6 +244,9 @@ def warp_cells(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_cur: np
     P = np.stack([(xs - K_s[0, 2]) / K_s[0, 0] * z, (ys - K_s[1, 2]) / K_s[1, 1] * z, z], 1)
     u, v, zc = transform_project(P, invert_T(T_prev_cur), K_s)
     front = zc > 1e-6
+    if seen_s is not None and behind_m > 0:
+        check_image_pair("warp_cells mask/seen depth", coarse_prev, seen_s)
+        front &= ~left_behind(u, v, zc, seen_s, behind_m)
     h, w = coarse_prev.shape
     out = splat_occupancy(u[front], v[front], h, w)
     return cv2.morphologyEx(out.view(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)).astype(bool)
@@ -214,7 +255,8 @@ def warp_cells(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_cur: np
 def propagate_coarse(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_cur: np.ndarray,
                      K_s: np.ndarray, shape: tuple[int, int], s: int, frame_id: int,
                      detections=(), shifts: RegionShifts | None = None, grow_px: int = 0,
-                     border_cells: int = 0, flow_mode: str = "union") -> Mask:
+                     border_cells: int = 0, flow_mode: str = "union", seen_s: np.ndarray | None = None,
+                     behind_m: float = 0.0) -> Mask:
     """Carry a coarse mask to a later frame, back to full resolution.
 
     coarse_prev (Hs,Ws) bool and depth_prev_s (Hs,Ws) float32 on the grid of the mask's frame
@@ -223,7 +265,8 @@ def propagate_coarse(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_c
     motion (RegionFlow): flow_mode "union" adds the shifted regions to the geometric warp,
     "shift" moves each measured region by its shift alone (the warp carries the others);
     border_cells > 0: regions cut by the image edge continue that many cells beyond it
-    (propagation.extend_beyond_border).
+    (propagation.extend_beyond_border); seen_s, behind_m: the geometric warp drops what it
+    carries onto background now in view (warp_cells, left_behind).
     Returns a full-resolution Mask, source "propagated", grown by grow_px.
     """
     check_image_pair("propagate_coarse mask/depth", coarse_prev, depth_prev_s)
@@ -238,15 +281,17 @@ def propagate_coarse(coarse_prev: np.ndarray, depth_prev_s: np.ndarray, T_prev_c
         if shifts is not None:  # the regions continue beyond the edge with their own motion too
             pad = cv2.copyMakeBorder(shifts.labels.astype(np.int32), b, b, b, b, cv2.BORDER_REPLICATE)
             shifts = RegionShifts(pad, shifts.shift_cells, shifts.measured)
+        if seen_s is not None:  # nothing is seen beyond the edge: undecidable there
+            seen_s = cv2.copyMakeBorder(seen_s, b, b, b, b, cv2.BORDER_CONSTANT, value=0)
     if shifts is not None and flow_mode == "shift":
         measured = shifts.measured_regions()
         lab = shifts.labels
         out = shift_regions(RegionShifts(np.where(measured[lab], lab, 0), shifts.shift_cells))
         rest = dyn & ~measured[lab]
         if rest.any():
-            out |= warp_cells(rest, depth, T_prev_cur, K_w)
+            out |= warp_cells(rest, depth, T_prev_cur, K_w, seen_s, behind_m)
     else:
-        out = warp_cells(dyn, depth, T_prev_cur, K_w)
+        out = warp_cells(dyn, depth, T_prev_cur, K_w, seen_s, behind_m)
         if shifts is not None:
             out |= shift_regions(shifts)
     if b:

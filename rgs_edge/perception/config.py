@@ -273,6 +273,14 @@ class MotionConfig:
     # tracked frame, schedule.pose_lag_frames and more behind. Needs perception.propagate.flow.
     # Off in the CPU profile, as dilate_px.
     propagate_flow: bool = False
+    # Carried by the camera alone, a region stays where its object was at the check's frame:
+    # behind a walking person it then masks the background the person has just uncovered (a
+    # band as wide as the person's walk over the checks' lag, wide with a 15 Hz camera). A
+    # carried cell is dropped where the frame it is carried to sees only surfaces more than
+    # this (m, x max(1, z / 1 m)) behind the object's carried depth: the object moved on and
+    # what it hid is in view. Larger than a receding object moves over the lag. 0 = off.
+    # Needs perception.propagate.scale > 1 (the test runs on that grid).
+    left_behind_m: float = 0.0
 
     def validate(self, path: str = "perception.motion") -> None:
         for key in ("region_fraction", "surface_fraction", "flow_surface_fraction", "max_fraction",
@@ -433,6 +441,9 @@ class PerceptionConfig:
         if self.motion.propagate_flow and not (self.propagate.flow and self.propagate.scale > 1):
             raise ConfigError(f"{path}.motion.propagate_flow: needs {path}.propagate.flow true and "
                               f"{path}.propagate.scale > 1 (the regions' flow is measured on that grid)")
+        if self.motion.left_behind_m > 0 and self.propagate.scale <= 1:
+            raise ConfigError(f"{path}.motion.left_behind_m: needs {path}.propagate.scale > 1 (the carried "
+                              f"regions are tested on that grid)")
 
 
 def _check_fraction(path: str, key: str, value: float) -> None:

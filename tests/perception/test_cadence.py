@@ -472,3 +472,20 @@ def test_motion_dilate_px_adds_a_margin_around_the_motion_regions():
     assert r4.mean() > r0.mean() + 0.05, (r0, r4)
     for a, b in zip(m0, m4):  # a margin only: nothing of the undilated regions lost
         assert not (a.dynamic & ~b.dynamic).any()
+
+
+def test_carried_motion_regions_leave_the_wall_a_sliding_box_uncovered():
+    """The check's regions, carried by the camera alone, lag the sliding box: with
+    motion.left_behind_m the cells that see the wall behind where the box was go, and the box
+    stays as masked as it was."""
+    r_cam, s_cam, _ = _sliding_box_masks()
+    r_lb, s_lb, _ = _sliding_box_masks(left_behind_m=0.3)
+    assert s_lb.mean() < 0.85 * s_cam.mean(), (s_cam, s_lb)  # 1.9 -> 1.5 % of the image
+    assert r_lb.mean() >= r_cam.mean() - 0.01, (r_cam, r_lb)
+
+
+def test_left_behind_needs_the_propagation_grid():
+    from rgs_edge.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="left_behind_m"):
+        PerceptionConfig(propagate=PropagateConfig(scale=1), motion=MotionConfig(left_behind_m=0.3)).validate()

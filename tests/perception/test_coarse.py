@@ -11,8 +11,8 @@ from rgs_edge.core.geometry import invert_T
 from rgs_edge.core.types import Mask
 from rgs_edge.errors import ShapeError
 from rgs_edge.perception.coarse import (RegionFlow, RegionShifts, downscale_gray, downscale_mask,
-                                        grid_intrinsics, propagate_coarse, shift_regions,
-                                        mask_depth, upscale_mask)
+                                        grid_intrinsics, left_behind, nearest_depth, propagate_coarse,
+                                        shift_regions, mask_depth, upscale_mask)
 from rgs_edge.perception.masks import dilate, mask_iou
 from rgs_edge.perception.propagation import propagate_mask
 from tests.perception.scene import K, WALL, Patch, pose, render
@@ -152,3 +152,43 @@ def test_region_flow_on_a_grid_too_small_for_dis_gives_no_shift():
     mask[4:9, 6:12] = True
     rs = RegionFlow(margin_cells=2).shifts(a, np.roll(a, 1, axis=1), mask)
     assert np.all(rs.shift_cells == 0) and not rs.measured_regions().any()  # left to the depth warp
+
+
+def test_nearest_depth_is_the_nearest_valid_sample_of_each_cell():
+    d = np.full((8, 12), 3.0, np.float32)
+    d[1, 1] = 1.0  # a sample of cell (0, 0) (every 2nd pixel, from 1)
+    d[0, 0] = 0.5  # not a sample
+    d[4:8, 4:8] = 0  # cell (1, 1): no depth
+    got = nearest_depth(d, 4)
+    assert got.shape == (2, 3)
+    np.testing.assert_array_equal(got, [[1.0, 3.0, 3.0], [3.0, 0.0, 3.0]])
+    odd = nearest_depth(np.ones((7, 10), np.float32), 3)  # padded cells see their own pixels only
+    assert odd.shape == (3, 4) and (odd == 1).all()
+
+
+def test_a_sample_is_left_behind_only_where_everything_seen_is_farther():
+    seen = np.array([[2.0, 1.0, 0.0]], np.float32)
+    u, v = np.array([0.0, 1.0, 2.0, 0.2, 5.0]), np.zeros(5)
+    z = np.array([1.0, 1.0, 1.0, 1.9, 1.0])
+    # cell 0 shows 2 m behind a 1 m object (gone); cell 1 the object itself; cell 2 no depth;
+    # 1.9 m vs 2 m is within 0.3 m; off the grid is undecidable
+    np.testing.assert_array_equal(left_behind(u, v, z, seen, 0.3), [True, False, False, False, False])
+
+
+def test_a_region_carried_by_the_camera_leaves_the_background_its_object_uncovered():
+    """A box that moved on since the check's frame: carried by the camera alone its region lies
+    where the box was; the cells that now see the wall 1.5 m behind go, the box's own stay."""
+    box_then = Patch(1.5, -0.3, 0.1, -0.2, 0.3, (255, 0, 0))
+    box_now = Patch(1.5, -0.1, 0.3, -0.2, 0.3, (255, 0, 0))
+    _, depth_prev, id_prev = render(pose(), [WALL, box_then])
+    T_wc_cur = pose(tx=0.02)
+    _, depth_cur, id_cur = render(T_wc_cur, [WALL, box_now])
+    T_prev_cur = invert_T(pose()) @ T_wc_cur
+    m, now = id_prev == 1, id_cur == 1
+    plain = coarse_propagate(m, depth_prev, T_prev_cur, 4)
+    kept = coarse_propagate(m, depth_prev, T_prev_cur, 4, seen_s=nearest_depth(depth_cur, 4), behind_m=0.3)
+    assert not (kept & ~plain).any()
+    wall = lambda a: np.count_nonzero(a & ~now)
+    assert wall(kept) < 0.25 * wall(plain), (wall(kept), wall(plain))
+    assert np.count_nonzero(kept & now) >= 0.97 * np.count_nonzero(plain & now)  # the box's overlap stays
+
