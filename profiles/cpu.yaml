@@ -73,6 +73,10 @@ perception:
     # People filling most of the view leave little static scene, and a small pose error flags
     # all of it: motion regions over half of what the class mask leaves are a pose error.
     max_free_fraction: 0.5
+    # The check's regions, carried by the camera from a frame 2-3 frames back, give up the
+    # background a walking person has uncovered since (nothing nearer than 0.3 m x max(1, z)
+    # behind the carried region).
+    left_behind_m: 0.3
   # ... and what neither sees (a close torso without a head, in a plaid shirt that defeats
   # the flow's round trip) the tracker does: matches its pose rejects, clustered and moving
   # alike, mask their region for the next frames (perception/residual_regions.py).

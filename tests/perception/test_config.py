@@ -40,7 +40,7 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "still.off_detections": 3, "still.motion_share": 0.05, "still.min_voxels": 8, "still.assoc_m": 0.5,
                "still.forget_s": 2.0, "still.step": 4, "still.max_score": 0.7,
                "detect.memory_max_s": 0.0, "detect.memory_min_score": 0.7, "motion.flow_from_prediction": True,
-               "motion.propagate_flow": False, "motion.dilate_px": 0, "motion.left_behind_m": 0.0}
+               "motion.propagate_flow": False, "motion.dilate_px": 0, "motion.left_behind_m": 0.3}
 
 
 def _lookup(d: dict, dotted: str):
