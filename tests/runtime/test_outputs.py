@@ -74,13 +74,23 @@ def test_run_on_a_disk_that_fills_at_the_nth_write(tmp_path, monkeypatch, share,
     """Fault injection: wherever the disk fills (trajectory lines, timings, run.json, refined
     trajectory, reports), trajectory.txt parses and holds every pose written before, no temp
     file stays, and run.json says `failed` with the reason."""
-    out = tmp_path / "out"
     cfg = _cfg()
-    fault = FullDisk(max(1, int(share * writes_of_a_run)), out)
-    monkeypatch.setattr(atomic, "_write_all", fault)
-    with pytest.raises(StageError) as ei:
-        run_parts(cfg, _parts(), out, progress=False)
-    err = ei.value
+    n, err = max(1, int(share * writes_of_a_run)), None
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        fault = FullDisk(n, out)
+        monkeypatch.setattr(atomic, "_write_all", fault)
+        try:
+            run_parts(cfg, _parts(), out, progress=False)
+        except StageError as e:
+            err = e
+            break
+        # How often run.json and the timings are rewritten follows the run's speed: this run
+        # made fewer writes than the counted one and ended before the fault. Again, at the same
+        # share of its own writes.
+        assert fault.calls < n, (fault.calls, n)
+        n = max(1, int(share * fault.calls))
+    assert err is not None, f"no run reached its fault point ({share:.0%} of its writes)"
     assert isinstance(err.cause, OutputError) and not err.is_bug and "No space" in str(err)
     assert "free space" in str(err)
     rows = _tum_lines(out / "trajectory.txt")
