@@ -62,6 +62,20 @@ def upscale_mask(coarse: np.ndarray, s: int, h: int, w: int) -> np.ndarray:
     return np.ascontiguousarray(up[:h, :w]).view(bool)
 
 
+def _cell_samples(s: int) -> tuple[int, int]:
+    """(step, c): a cell's depth is read on every step-th pixel (every 2nd for even s: four
+    samples per 4x4 cell), c x c samples per cell."""
+    step = 2 if s % 2 == 0 else 1
+    return step, s // step
+
+
+def _pad_to_cells(a: np.ndarray, hs: int, ws: int, c: int, value: float) -> np.ndarray:
+    """Samples (h,w) padded with `value` at the bottom and right to whole cells (hs*c, ws*c)."""
+    if a.shape == (hs * c, ws * c):
+        return a
+    return cv2.copyMakeBorder(a, 0, hs * c - a.shape[0], 0, ws * c - a.shape[1], cv2.BORDER_CONSTANT, value=value)
+
+
 def mask_depth(depth_m: np.ndarray, dynamic: np.ndarray, s: int) -> np.ndarray:
     """(H,W) float32 depth and (H,W) bool mask -> (ceil(H/s), ceil(W/s)) float32: the mean valid
     depth of the mask's own pixels in each cell (for even s, of every 2nd pixel both ways: four
@@ -73,15 +87,11 @@ def mask_depth(depth_m: np.ndarray, dynamic: np.ndarray, s: int) -> np.ndarray:
         return np.where(dynamic, depth_m, 0).astype(np.float32)
     h, w = depth_m.shape
     hs, ws = grid_shape(h, w, s)
-    step = 2 if s % 2 == 0 else 1
+    step, c = _cell_samples(s)
     d, m = depth_m[step // 2::step, step // 2::step], dynamic[step // 2::step, step // 2::step]
-    c = s // step  # samples per cell side
-    hp, wp = hs * c, ws * c
     wgt = (m & (d > 0)).astype(np.float32)
     num = np.where(wgt > 0, d, 0).astype(np.float32)
-    if (hp, wp) != wgt.shape:
-        pad = lambda a: cv2.copyMakeBorder(a, 0, hp - a.shape[0], 0, wp - a.shape[1], cv2.BORDER_CONSTANT, value=0)
-        wgt, num = pad(wgt), pad(num)
+    wgt, num = _pad_to_cells(wgt, hs, ws, c, 0.0), _pad_to_cells(num, hs, ws, c, 0.0)
     num = cv2.resize(num, (ws, hs), interpolation=cv2.INTER_AREA)
     den = cv2.resize(wgt, (ws, hs), interpolation=cv2.INTER_AREA)
     out = np.zeros((hs, ws), np.float32)
@@ -91,19 +101,16 @@ def mask_depth(depth_m: np.ndarray, dynamic: np.ndarray, s: int) -> np.ndarray:
 
 def nearest_depth(depth_m: np.ndarray, s: int) -> np.ndarray:
     """(H,W) float32 depth -> (ceil(H/s), ceil(W/s)) float32: the nearest valid depth in each
-    cell (for even s, of every 2nd pixel both ways, as mask_depth), 0 where the cell has none."""
+    cell (on mask_depth's samples), 0 where the cell has none."""
     check_array("nearest_depth depth_m", depth_m, (None, None), np.float32)
     if s == 1:
         return np.array(depth_m, np.float32, copy=True)
     h, w = depth_m.shape
     hs, ws = grid_shape(h, w, s)
-    step = 2 if s % 2 == 0 else 1
+    step, c = _cell_samples(s)
     d = depth_m[step // 2::step, step // 2::step]
-    c = s // step
-    far = np.where(d > 0, d, np.float32(np.inf)).astype(np.float32, copy=False)
-    if far.shape != (hs * c, ws * c):
-        far = cv2.copyMakeBorder(far, 0, hs * c - far.shape[0], 0, ws * c - far.shape[1], cv2.BORDER_CONSTANT,
-                                 value=float(np.inf))
+    far = _pad_to_cells(np.where(d > 0, d, np.float32(np.inf)).astype(np.float32, copy=False), hs, ws, c,
+                        float(np.inf))
     # min over each cell's c x c samples: a min filter anchored at the cell's first sample, read
     # at every c-th (10x cheaper than a min over a reshaped view)
     near = np.ascontiguousarray(cv2.erode(far, np.ones((c, c), np.uint8), anchor=(0, 0))[::c, ::c])
