@@ -32,7 +32,8 @@ RANGES: dict[str, dict[str, str]] = {
         "residual_m": ">0", "min_region_px": ">=0", "region_fraction": _UNIT, "downscale": ">=1", "ref_gap": ">=1",
         "every": ">=1", "surface_fraction": _UNIT, "flow_px": ">=0", "flow_min_eig": ">=0", "flow_fb_px": ">=0",
         "flow_surface_fraction": _UNIT, "max_fraction": _UNIT, "max_free_fraction": _UNIT, "dilate_px": ">=0",
-        "left_behind_m": ">=0"},
+        "left_behind_m": ">=0", "flow_fb_rel": "[0,1]", "flow_patch_stride": "[0,16]",
+        "flow_refine_iterations": "[-1,100]"},
     "ResidualConfig": {"radius_px": ">=1", "min_points": ">=2", "frames": ">=1", "residual_tol_px": ">=0"},
     "KeyframePolicyConfig": {
         "n_min": ">=0", "rho": _UNIT, "t_gap": ">=1", "orb_ref_ratio": _UNIT, "orb_min_frames": ">=0",

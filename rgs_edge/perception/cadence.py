@@ -39,6 +39,7 @@ from rgs_edge.perception.base import Detector
 from rgs_edge.perception.config import PerceptionConfig
 from rgs_edge.perception.masks import dilate, regions_not_covered, trim_behind
 from rgs_edge.perception.motion import combine_masks, motion_mask
+from rgs_edge.perception.motion_flow import DisSettings
 from rgs_edge.perception.pose_feedback import PoseFeedback, predict_T_wc
 from rgs_edge.perception.coarse import (RegionFlow, downscale_gray, downscale_mask, grid_intrinsics,
                                         mask_depth, nearest_depth, propagate_coarse)
@@ -111,6 +112,8 @@ class MaskScheduler:
         self._error_logged = False
         self._motion_reject_logged = False
         self._flow = RegionFlow() if cfg.propagate.flow and cfg.propagate.scale > 1 else None
+        self._flow_dis = DisSettings(cfg.motion.flow_preset, cfg.motion.flow_patch_stride,
+                                     cfg.motion.flow_refine_iterations)  # the motion check's flow test
         self._gray_s: tuple[int, np.ndarray] | None = None  # (frame_id, grid grey image) of the newest frame
         self._grays: dict[int, np.ndarray] = {}  # frame_id -> full-resolution grey image (_gray)
         self._residual_regions: dict[int, np.ndarray] = {}  # tracked frame -> its residual region
@@ -485,7 +488,7 @@ class MaskScheduler:
                               flow_min_eig=self.cfg.motion.flow_min_eig,
                               flow_surface_fraction=self.cfg.motion.flow_surface_fraction,
                               flow_fb_px=self.cfg.motion.flow_fb_px,
-                              flow_preset=self.cfg.motion.flow_preset,
+                              flow_dis=self._flow_dis, flow_fb_rel=self.cfg.motion.flow_fb_rel,
                               flow_from_prediction=self.cfg.motion.flow_from_prediction)
             self._motion_cache = (L, mov)
         mov = self._motion_cache[1]

@@ -243,9 +243,21 @@ class MotionConfig:
     # onto wrong matches on fine repetitive texture (gravel floor) and has no true match in
     # disocclusions; both fail the round trip. 0 = off (one flow per check instead of two).
     flow_fb_px: float = 0.0
+    # ... and the tolerance grows by this fraction of the pixel's own motion (its observed minus
+    # camera-predicted flow, px): DIS brings a patch of a moving object back less exactly than
+    # one of the static scene (the object's motion is not the flow DIS starts from), and at a
+    # fixed 0.5 px a third of a pushed box's textured face failed the round trip; a wrong match
+    # on fine texture misses by a texture period, far more. 0 = a fixed tolerance.
+    flow_fb_rel: float = 0.0
     # DIS optical-flow preset of the flow test: "medium" or "fast" (about half the CPU per flow
     # at the check's resolution, coarser patches).
     flow_preset: Literal["fast", "medium"] = "medium"
+    # ... and of it, otherwise than the preset: the distance between patch centres (px at each
+    # pyramid level; 0 = the preset's, medium 3 and fast 4) and the variational refinement
+    # iterations per level (-1 = the preset's, 5). The patches' search and the refinement are
+    # most of the check's cost (two flows per check with the forward-backward test).
+    flow_patch_stride: int = 0
+    flow_refine_iterations: int = -1
     # The flow starts from the flow the tracked pose predicts for a static world, not from
     # zero: from zero DIS takes a periodic texture's (a brick wall's) match one period off
     # once the camera moves over half a period between the check's frames, consistently both
@@ -291,6 +303,10 @@ class MotionConfig:
                 raise ConfigError(f"{path}.{key}: must be >= 1, got {getattr(self, key)}")
         if self.flow_px < 0 or self.flow_min_eig < 0 or self.flow_fb_px < 0:
             raise ConfigError(f"{path}: flow_px, flow_min_eig and flow_fb_px must be >= 0")
+        if self.flow_fb_rel > 0 and self.flow_fb_px <= 0:
+            raise ConfigError(f"{path}.flow_fb_rel: {self.flow_fb_rel} widens the forward-backward "
+                              f"check's tolerance, which is off (flow_fb_px 0): set {path}.flow_fb_px > 0 "
+                              f"or flow_fb_rel 0")
 
 
 @dataclass(frozen=True, slots=True)

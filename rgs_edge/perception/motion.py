@@ -16,7 +16,7 @@ import numpy as np
 
 from rgs_edge.core.checks import check_array, check_image_pair
 from rgs_edge.perception.masks import components
-from rgs_edge.perception.motion_flow import flow_moving, flow_residual_px
+from rgs_edge.perception.motion_flow import DisSettings, flow_moving, flow_residual_px
 from rgs_edge.perception.motion_kernels import depth_lookup_residual
 from rgs_edge.perception.surfaces import grow_to_surfaces, surface_segments
 from rgs_edge.perception.warp import project_depth_dense
@@ -63,8 +63,8 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
                 surface_fraction: float = 0.0, *, gray_cur: np.ndarray | None = None,
                 gray_ref: np.ndarray | None = None, flow_px: float = 0.0,
                 flow_min_eig: float = 1e-3, flow_surface_fraction: float = 0.1,
-                flow_fb_px: float = 0.0, flow_preset: str = "medium",
-                flow_from_prediction: bool = True) -> np.ndarray:
+                flow_fb_px: float = 0.0, flow_dis: DisSettings = DisSettings(),
+                flow_from_prediction: bool = True, flow_fb_rel: float = 0.0) -> np.ndarray:
     """Moving regions of the current frame (H,W) bool. `downscale` > 1 works on a subsampled grid
     (nearest, so depths are never blended across edges) and upsamples the result.
     surface_fraction > 0 grows the regions to the smooth surfaces they mark (grow_to_surfaces):
@@ -73,8 +73,9 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
     departs from the camera-predicted flow by more than flow_px (full-resolution px) also move
     (motion_flow.flow_residual_px, voted by flow_moving): this catches an object sliding sideways
     at constant depth; their regions grow to surfaces at flow_surface_fraction. flow_fb_px > 0
-    (full-resolution px) leaves pixels whose flow fails the forward-backward check undecided.
-    flow_from_prediction: the flow starts from the camera-predicted flow
+    (full-resolution px) leaves pixels whose flow fails the forward-backward check undecided,
+    its tolerance grown by flow_fb_rel x the pixel's own motion. flow_dis: the DIS preset and
+    settings. flow_from_prediction: the flow starts from the camera-predicted flow
     (motion_flow.flow_residual_px)."""
     h, w = depth_cur_m.shape
     s = max(1, int(downscale))
@@ -91,7 +92,7 @@ def motion_mask(depth_cur_m: np.ndarray, depth_ref_m: np.ndarray, T_ref_cur: np.
         check_image_pair("motion gray/depth", gray_cur, depth_cur_m)
         gc, gr = _downsample_gray(gray_cur, s), _downsample_gray(gray_ref, s)
         res = flow_residual_px(gc, gr, dc, T_ref_cur, Ks, flow_min_eig, fb_max_px=flow_fb_px / s, proj=proj,
-                               preset=flow_preset, from_prediction=flow_from_prediction)
+                               dis=flow_dis, from_prediction=flow_from_prediction, fb_rel=flow_fb_rel)
         # Residual and vote window are in subsampled px.
         fmov = flow_moving(res, flow_px / s, max(3, (17 // s) | 1)) & (dc > 0)
     else:

@@ -16,6 +16,7 @@ frame) and marks the whole static background as moving.
 from __future__ import annotations
 
 import functools
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -36,12 +37,30 @@ DEBIAS_MIN_PIXELS = 100
 DIS_PRESETS = {"fast": cv2.DISOPTICAL_FLOW_PRESET_FAST, "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
 
 
-def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, preset: str = "medium",
+@dataclass(frozen=True, slots=True)
+class DisSettings:
+    """The DIS optical flow of the flow test: an OpenCV preset and what is set otherwise."""
+
+    preset: str = "medium"  # a key of DIS_PRESETS
+    patch_stride: int = 0  # px between patch centres at each pyramid level; 0 = the preset's
+    refine_iterations: int = -1  # variational refinement iterations per level; -1 = the preset's
+
+    def create(self) -> cv2.DISOpticalFlow:
+        """A new DIS object (one per flow: a reused one carries state into the next call)."""
+        dis = cv2.DISOpticalFlow_create(DIS_PRESETS[self.preset])
+        if self.patch_stride > 0:
+            dis.setPatchStride(int(self.patch_stride))
+        if self.refine_iterations >= 0:
+            dis.setVariationalRefinementIterations(int(self.refine_iterations))
+        return dis
+
+
+def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, dis: DisSettings = DisSettings(),
                init: np.ndarray | None = None) -> np.ndarray:
     """(H,W,2) float32 flow (dx, dy) px: gray_cur(y, x) ~ gray_ref(y + dy, x + dx).
     DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half), started
     from init (H,W,2) float32 (None = zero); the images are checked by dis_flow.dis_calc."""
-    return dis_calc(cv2.DISOpticalFlow_create(DIS_PRESETS[preset]), gray_cur, gray_ref, init)
+    return dis_calc(dis.create(), gray_cur, gray_ref, init)
 
 
 def predicted_flow(depth_cur_m: np.ndarray, T_ref_cur: np.ndarray, K: np.ndarray, proj=None) -> np.ndarray:
@@ -102,10 +121,13 @@ def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np.ndarray,
                      T_ref_cur: np.ndarray, K: np.ndarray, min_eig: float,
                      debias: bool = True, fb_max_px: float = 0.0, proj=None,
-                     preset: str = "medium", from_prediction: bool = True) -> np.ndarray:
+                     dis: DisSettings = DisSettings(), from_prediction: bool = True,
+                     fb_rel: float = 0.0) -> np.ndarray:
     """(H,W) float32 magnitude (px, at this resolution) of observed minus predicted flow from the
     current to the reference frame; NaN where undecidable (no depth, out of view, no texture,
-    and with fb_max_px > 0 a forward-backward error above it: forward_backward_error).
+    and with fb_max_px > 0 a forward-backward error above fb_max_px + fb_rel x that magnitude
+    before debiasing: forward_backward_error; a patch of a moving object comes back less
+    exactly than one of the static scene, a wrong match on fine texture misses by a period).
     debias removes the median residual vector first (tracked-pose error is a near-uniform shift).
     from_prediction: the flow starts from the predicted one (forward; its negative backward),
     not from zero: on a periodic texture (a brick wall) DIS from zero takes the match one
@@ -115,16 +137,22 @@ def flow_residual_px(gray_cur: np.ndarray, gray_ref: np.ndarray, depth_cur_m: np
     check_array("flow depth_cur_m", depth_cur_m, (None, None), np.float32)
     if proj is None:
         proj = project_depth_dense(depth_cur_m, T_ref_cur, K)
-    init = init_back = None
+    init = init_back = pred = None
+    if from_prediction or (fb_max_px > 0 and fb_rel > 0):
+        pred = predicted_flow(depth_cur_m, T_ref_cur, K, proj)
     if from_prediction:
-        init = np.nan_to_num(predicted_flow(depth_cur_m, T_ref_cur, K, proj), nan=0.0)
+        init = np.nan_to_num(pred, nan=0.0)
         init_back = -init
-    obs = dense_flow(gray_cur, gray_ref, preset, init)
+    obs = dense_flow(gray_cur, gray_ref, dis, init)
     u, v, z = proj
     ok = textured(gray_cur, min_eig)
     if fb_max_px > 0:
+        tol = np.float32(fb_max_px)
+        if fb_rel > 0:  # NaN where nothing is predicted (no depth, out of view): undecidable anyway
+            own = obs - pred
+            tol = tol + np.float32(fb_rel) * _norm(own[..., 0], own[..., 1])
         with np.errstate(invalid="ignore"):  # NaN (left the image) compares False
-            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, preset, init_back)) <= np.float32(fb_max_px)
+            ok &= forward_backward_error(obs, dense_flow(gray_ref, gray_cur, dis, init_back)) <= tol
     # Observed minus predicted flow, the decidable pixels (depth, in view) and the debias median
     # in one pass (motion_kernels.flow_residual)
     return flow_residual(obs, u, v, z, ok, DEBIAS_MAX_PX, DEBIAS_MIN_PIXELS, debias)

@@ -40,7 +40,8 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "still.off_detections": 3, "still.motion_share": 0.05, "still.min_voxels": 8, "still.assoc_m": 0.5,
                "still.forget_s": 2.0, "still.step": 4, "still.max_score": 0.7,
                "detect.memory_max_s": 0.0, "detect.memory_min_score": 0.7, "motion.flow_from_prediction": True,
-               "motion.propagate_flow": False, "motion.dilate_px": 0, "motion.left_behind_m": 0.3}
+               "motion.propagate_flow": False, "motion.dilate_px": 0, "motion.left_behind_m": 0.3,
+               "motion.flow_fb_rel": 0.0, "motion.flow_patch_stride": 0, "motion.flow_refine_iterations": -1}
 
 
 def _lookup(d: dict, dotted: str):
@@ -99,3 +100,8 @@ def test_sections_load_validate_and_keep_the_scalar_selectors():
         load_config(None, ["perception.motion.flow=1"])
     with pytest.raises(ConfigError, match="perception.motion.propagate_flow: needs perception.propagate.flow"):
         load_config(None, ["perception.motion.propagate_flow=true", "perception.propagate.flow=false"])
+    with pytest.raises(ConfigError, match=r"perception.motion.flow_fb_rel: .* set perception.motion.flow_fb_px > 0"):
+        load_config(None, ["perception.motion.flow_fb_rel=0.05", "perception.motion.flow_fb_px=0"])
+    for bad in ("flow_fb_rel=-0.1", "flow_patch_stride=-1", "flow_refine_iterations=-2"):
+        with pytest.raises(ConfigError, match=f"perception.motion.{bad.split('=')[0]}"):
+            load_config(None, [f"perception.motion.{bad}"])

@@ -7,8 +7,8 @@ import numpy as np
 
 from rgs_edge.core.geometry import invert_T
 from rgs_edge.perception.motion import depth_residual, motion_mask, moving_pixels
-from rgs_edge.perception.motion_flow import (flow_moving, flow_residual_px, forward_backward_error,
-                                             predicted_flow)
+from rgs_edge.perception.motion_flow import (DisSettings, flow_moving, flow_residual_px,
+                                             forward_backward_error, predicted_flow)
 from tests.perception.scene import K, WALL, Patch, pose, render
 
 # A wall-parallel box face 1 m in front of the textured wall, slid 6 cm sideways (~4 px here).
@@ -131,6 +131,51 @@ def test_fb_check_drops_verdicts_of_a_wrong_match():
     fb = flow_residual_px(g_c, g_r, d, np.eye(4), K, 1e-3, debias=False, fb_max_px=0.5)
     inner = (slice(45, 75), slice(65, 95))
     assert np.isfinite(fb[inner]).mean() < 0.5 * np.isfinite(plain[inner]).mean()
+
+
+def test_fb_tolerance_grown_by_the_own_motion_keeps_an_approaching_box_not_a_wrong_match():
+    # The box slides 6 cm and comes 30 cm nearer (its image grows by 18 %): DIS's patches
+    # translate, so its flow comes back less exactly than the wall's, and a fixed 0.5 px
+    # round trip drops a third of the box's verdicts.
+    g = lambda x: cv2.cvtColor(x, cv2.COLOR_RGB2GRAY)
+    T_ref, T_cur = pose(), pose(tx=0.04, rot=(0, 0.01, 0))
+    rgb_r, _, _ = render(T_ref, [WALL, BOX_A])
+    rgb_c, d_c, id_c = render(T_cur, [WALL, Patch(1.7, -0.24, 0.36, -0.25, 0.25, (0, 255, 0))])
+    box, wall = id_c == 1, id_c == 0
+    T_ref_cur = invert_T(T_ref) @ T_cur
+    res = {rel: flow_residual_px(g(rgb_c), g(rgb_r), d_c, T_ref_cur, K, 1e-3, fb_max_px=0.5, fb_rel=rel)
+           for rel in (0.0, 0.05)}
+    plain = flow_residual_px(g(rgb_c), g(rgb_r), d_c, T_ref_cur, K, 1e-3)
+    fixed, grown = (np.isfinite(res[r]) for r in (0.0, 0.05))
+    assert not (fixed & ~grown).any()  # a wider tolerance only adds verdicts
+    assert np.isfinite(plain[box]).sum() > 1.3 * fixed[box].sum()  # the fixed round trip lost them
+    assert grown[box].sum() > 1.2 * fixed[box].sum()
+    assert (res[0.05][box] > 1.0).sum() == grown[box].sum()  # and the box moves in all of them
+    assert (res[0.05][wall] > 1.0).sum() < 0.02 * wall.sum()
+    # A block with no true match (fresh noise in the reference) still fails the round trip:
+    # its wrong matches miss by far more than 5 % of the motion they claim.
+    rng = np.random.default_rng(3)
+    n_c = cv2.GaussianBlur(rng.integers(0, 255, (120, 160), dtype=np.uint8), (3, 3), 0)
+    n_r = n_c.copy()
+    n_r[40:80, 60:100] = cv2.GaussianBlur(rng.integers(0, 255, (40, 40), dtype=np.uint8), (3, 3), 0)
+    d = np.full((120, 160), 2.0, np.float32)
+    inner = (slice(45, 75), slice(65, 95))
+    noise = flow_residual_px(n_c, n_r, d, np.eye(4), K, 1e-3, debias=False, fb_max_px=0.5, fb_rel=0.05)
+    assert np.isfinite(noise[inner]).mean() < 0.1
+
+
+def test_dis_settings_change_only_what_they_name():
+    medium, fast = DisSettings().create(), DisSettings("fast").create()
+    assert (medium.getPatchStride(), medium.getVariationalRefinementIterations()) == (3, 5)
+    assert (fast.getPatchStride(), fast.getFinestScale()) == (4, 2)
+    lite = DisSettings("medium", patch_stride=4, refine_iterations=2).create()
+    assert (lite.getPatchStride(), lite.getVariationalRefinementIterations()) == (4, 2)
+    assert (lite.getFinestScale(), lite.getGradientDescentIterations()) == \
+        (medium.getFinestScale(), medium.getGradientDescentIterations())
+    # and the flow test runs with them
+    g_c, g_r, d_c, _, id_c, T_ref_cur = _scene()
+    res = flow_residual_px(g_c, g_r, d_c, T_ref_cur, K, 1e-3, dis=DisSettings("medium", 4, 2))
+    assert np.nanmedian(res[id_c == 1]) > 2.0 and np.nanmedian(res[id_c == 0]) < 0.5
 
 
 def test_periodic_wall_matched_from_the_predicted_flow():
