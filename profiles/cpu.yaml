@@ -69,6 +69,9 @@ perception:
   motion:
     flow_px: 2.0
     flow_fb_px: 0.5
+    # ... its tolerance grown by 3 % of the pixel's own motion: a pushed box's face comes back
+    # less exactly than the static scene and failed the fixed round trip in part.
+    flow_fb_rel: 0.03
     downscale: 3
     # People filling most of the view leave little static scene, and a small pose error flags
     # all of it: motion regions over half of what the class mask leaves are a pose error.
