@@ -249,8 +249,9 @@ class MotionConfig:
     # fixed 0.5 px a third of a pushed box's textured face failed the round trip; a wrong match
     # on fine texture misses by a texture period, far more. 0 = a fixed tolerance.
     flow_fb_rel: float = 0.0
-    # DIS optical-flow preset of the flow test: "medium" or "fast" (about half the CPU per flow
-    # at the check's resolution, coarser patches).
+    # DIS optical-flow preset of the flow test: "medium" or "fast" (its finest level half as
+    # fine, its patches farther apart: a quarter of the CPU per flow at the check's resolution,
+    # and on generated sequences the check found less and flagged more static scene with it).
     flow_preset: Literal["fast", "medium"] = "medium"
     # ... and of it, otherwise than the preset: the distance between patch centres (px at each
     # pyramid level; 0 = the preset's, medium 3 and fast 4) and the variational refinement

@@ -58,7 +58,7 @@ class DisSettings:
 def dense_flow(gray_cur: np.ndarray, gray_ref: np.ndarray, dis: DisSettings = DisSettings(),
                init: np.ndarray | None = None) -> np.ndarray:
     """(H,W,2) float32 flow (dx, dy) px: gray_cur(y, x) ~ gray_ref(y + dy, x + dx).
-    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast about half), started
+    DIS optical flow (medium preset: a few ms at 320x240 on one core; fast a fraction), started
     from init (H,W,2) float32 (None = zero); the images are checked by dis_flow.dis_calc."""
     return dis_calc(dis.create(), gray_cur, gray_ref, init)
 
