@@ -57,9 +57,26 @@ class SelfieConfig:
     # while their body surfaces end at the person's outline (a depth step to the wall, a crease
     # to the floor). 0 = off.
     snap_fraction: float = 0.0
+    # A second look at the side edges (perception/border_tiles.py): square tiles of this side
+    # (frame px) along the left and right edges go through the model once more, as one mosaic
+    # input, and those of their blobs that touch the side edge join the frame's probability.
+    # The full view holds a 640 px frame at 0.4x, where a person cut by the edge scores 0 until
+    # ~60 px of the body are in view. 0 = off.
+    border_tile_px: int = 0
+    # ... on every this-many-th detection (the mosaic is a second inference).
+    border_every: int = 1
+    # ... the two columns of tiles this many model px apart: side by side, a person filling a
+    # right tile ran on into the left tile beside it in the model's output.
+    border_gap_px: int = 32
+    # ... a tile's edge blob joins only where the full view's blobs cover at most this fraction
+    # of it: over a person the full view found, it runs on into the furniture beside them.
+    border_max_overlap: float = 0.3
 
     def validate(self, path: str = "perception.detect.selfie") -> None:
         _check_fraction(path, "threshold", self.threshold)
+        if 0 < self.border_tile_px < 16:
+            raise ConfigError(f"{path}.border_tile_px: 0 (off) or a tile side of at least 16 frame px, "
+                              f"got {self.border_tile_px}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,8 +15,10 @@ import cv2
 import numpy as np
 
 from rgs_edge.core.checks import check_array
+from rgs_edge.core.spans import span
 from rgs_edge.core.types import Detection, Frame, Mask
 from rgs_edge.errors import ModelError
+from rgs_edge.perception.border_tiles import Tile, edge_probability, mosaic_input, side_tiles
 from rgs_edge.perception.config import DetectConfig, PerceptionConfig
 from rgs_edge.perception.masks import Letterbox, blobs_kept, drop_flush_blobs, letterbox, unletterbox
 from rgs_edge.perception.session import ModelSession, check_finite, open_model
@@ -36,28 +38,50 @@ def selfie_preprocess(rgb: np.ndarray, in_w: int, in_h: int, mode: str) -> tuple
     return (img.astype(np.float32) * (1.0 / 255.0))[None], lb
 
 
+def post_grid(h: int, w: int, cfg: DetectConfig) -> tuple[int, int, int]:
+    """(step, grid_h, grid_w): the grid of every cfg.selfie.post_step-th pixel of an (h,w) frame
+    on which the mask is made (selfie_mask)."""
+    s = max(1, int(cfg.selfie.post_step))
+    return s, -(-h // s), -(-w // s)
+
+
+def selfie_grid_prob(prob_in: np.ndarray, lb: Letterbox, h: int, w: int, cfg: DetectConfig) -> np.ndarray:
+    """prob_in (in_h,in_w) person probability over the model input -> (grid_h,grid_w) float32
+    over the (h,w) frame, on the grid of post_grid."""
+    check_array("selfie prob", prob_in, (None, None))
+    in_h, in_w = prob_in.shape
+    _, hs, ws = post_grid(h, w, cfg)
+    return unletterbox(prob_in.astype(np.float32), lb, in_w, in_h, ws, hs)
+
+
 def selfie_postprocess(prob_in: np.ndarray, lb: Letterbox, depth_m: np.ndarray, cfg: DetectConfig,
                        K: np.ndarray | None = None) -> tuple[np.ndarray, tuple[Detection, ...], int]:
-    """prob_in (in_h,in_w) person probability over the model input, depth_m (H,W) float32 of the
-    frame, K (3,3) its intrinsics (needed with cfg.selfie.snap_fraction > 0) -> (dynamic (H,W)
-    bool, thresholded, cleaned of flush blobs, grown to the surfaces it covers, cleaned of small
-    blobs, dilated; one Detection per kept blob, boxes in frame px; flush blobs dropped).
+    """prob_in (in_h,in_w) person probability over the model input -> selfie_mask of it."""
+    check_array("selfie depth_m", depth_m, (None, None), np.float32)
+    h, w = depth_m.shape
+    return selfie_mask(selfie_grid_prob(prob_in, lb, h, w, cfg), depth_m, cfg, K)
+
+
+def selfie_mask(prob: np.ndarray, depth_m: np.ndarray, cfg: DetectConfig,
+                K: np.ndarray | None = None) -> tuple[np.ndarray, tuple[Detection, ...], int]:
+    """prob (grid_h,grid_w) float32 person probability on the frame's post grid (post_grid),
+    depth_m (H,W) float32 of the frame, K (3,3) its intrinsics (needed with
+    cfg.selfie.snap_fraction > 0) -> (dynamic (H,W) bool, thresholded, cleaned of flush blobs,
+    grown to the surfaces it covers, cleaned of small blobs, dilated; one Detection per kept
+    blob, boxes in frame px; flush blobs dropped).
 
     Works on the grid of every cfg.selfie.post_step-th frame pixel (areas, the dilation and the
     flush check's ring scaled to it) and upsamples the result (nearest)."""
-    check_array("selfie prob", prob_in, (None, None))
     check_array("selfie depth_m", depth_m, (None, None), np.float32)
+    h, w = depth_m.shape
+    s, hs, ws = post_grid(h, w, cfg)
+    check_array("selfie grid prob", prob, (hs, ws), np.float32)
     snap = cfg.selfie.snap_fraction
     if snap > 0:
         if K is None:
             raise ValueError("selfie_postprocess: perception.detect.selfie.snap_fraction > 0 needs the "
                              "frame's intrinsics K")
         check_array("selfie K", K, (3, 3))
-    in_h, in_w = prob_in.shape
-    h, w = depth_m.shape
-    s = max(1, int(cfg.selfie.post_step))
-    hs, ws = -(-h // s), -(-w // s)
-    prob = unletterbox(prob_in.astype(np.float32), lb, in_w, in_h, ws, hs)
     raw = prob > cfg.selfie.threshold
     dropped = 0
     if cfg.flush_min_fraction > 0 or snap > 0:
@@ -90,6 +114,8 @@ class SelfieSegmenter:
         self.resize = cfg.detect.selfie.resize
         self.last_ms: dict[str, float] = {}
         self.counts: dict[str, int] = {}  # Detector protocol: blobs dropped as flush (pictures)
+        self._tiles: tuple[tuple[int, int], tuple[Tile, ...]] | None = None  # (frame w,h), its side tiles
+        self._n_detections = 0
 
     def close(self) -> None:
         """Detector protocol: nothing to release (the session goes with the object)."""
@@ -120,9 +146,33 @@ class SelfieSegmenter:
         t1 = time.perf_counter_ns()
         prob_in = self._infer(x)
         t2 = time.perf_counter_ns()
-        dyn, dets, dropped = selfie_postprocess(prob_in, lb, frame.depth_m, self.cfg.detect, frame.intrinsics.K)
+        h, w = frame.depth_m.shape
+        prob = selfie_grid_prob(prob_in, lb, h, w, self.cfg.detect)
+        border = self._border_probability(frame, prob > self.cfg.detect.selfie.threshold)
+        if border is not None:
+            prob = np.maximum(prob, border)
+        t3 = time.perf_counter_ns()
+        dyn, dets, dropped = selfie_mask(prob, frame.depth_m, self.cfg.detect, frame.intrinsics.K)
         if dropped:
             self.counts["flush_blobs_dropped"] = self.counts.get("flush_blobs_dropped", 0) + dropped
-        t3 = time.perf_counter_ns()
-        self.last_ms = {"pre": (t1 - t0) / 1e6, "infer": (t2 - t1) / 1e6, "post": (t3 - t2) / 1e6}
+        t4 = time.perf_counter_ns()
+        self.last_ms = {"pre": (t1 - t0) / 1e6, "infer": (t2 - t1) / 1e6, "border": (t3 - t2) / 1e6,
+                        "post": (t4 - t3) / 1e6}
         return Mask(frame.frame_id, dyn, dets, "detector")
+
+    def _border_probability(self, frame: Frame, found: np.ndarray) -> np.ndarray | None:
+        """The side tiles' edge blobs (perception/border_tiles.py) on the post grid, those the
+        full view's blobs `found` (grid bool) cover for at most selfie.border_max_overlap; on
+        every selfie.border_every-th detection with selfie.border_tile_px > 0, else None."""
+        sc = self.cfg.detect.selfie
+        self._n_detections += 1
+        if sc.border_tile_px <= 0 or (self._n_detections - 1) % sc.border_every:
+            return None
+        h, w = frame.depth_m.shape
+        if self._tiles is None or self._tiles[0] != (w, h):
+            self._tiles = ((w, h), side_tiles(w, h, sc.border_tile_px, self.in_w, self.in_h, sc.border_gap_px))
+        tiles = self._tiles[1]
+        with span("perception.detect.border"):
+            prob = self._infer(mosaic_input(frame.rgb, tiles, self.in_w, self.in_h))
+            step, _, _ = post_grid(h, w, self.cfg.detect)
+            return edge_probability(prob, tiles, found, step, sc.threshold, sc.border_max_overlap)
