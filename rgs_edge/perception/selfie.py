@@ -79,7 +79,7 @@ def selfie_mask(prob: np.ndarray, depth_m: np.ndarray, cfg: DetectConfig,
     snap = cfg.selfie.snap_fraction
     if snap > 0:
         if K is None:
-            raise ValueError("selfie_postprocess: perception.detect.selfie.snap_fraction > 0 needs the "
+            raise ValueError("selfie_mask: perception.detect.selfie.snap_fraction > 0 needs the "
                              "frame's intrinsics K")
         check_array("selfie K", K, (3, 3))
     raw = prob > cfg.selfie.threshold
@@ -148,16 +148,18 @@ class SelfieSegmenter:
         t2 = time.perf_counter_ns()
         h, w = frame.depth_m.shape
         prob = selfie_grid_prob(prob_in, lb, h, w, self.cfg.detect)
+        t3 = time.perf_counter_ns()
         border = self._border_probability(frame, prob > self.cfg.detect.selfie.threshold)
         if border is not None:
             prob = np.maximum(prob, border)
-        t3 = time.perf_counter_ns()
+        t4 = time.perf_counter_ns()
         dyn, dets, dropped = selfie_mask(prob, frame.depth_m, self.cfg.detect, frame.intrinsics.K)
         if dropped:
             self.counts["flush_blobs_dropped"] = self.counts.get("flush_blobs_dropped", 0) + dropped
-        t4 = time.perf_counter_ns()
-        self.last_ms = {"pre": (t1 - t0) / 1e6, "infer": (t2 - t1) / 1e6, "border": (t3 - t2) / 1e6,
-                        "post": (t4 - t3) / 1e6}
+        t5 = time.perf_counter_ns()
+        # post: the probability mapped back and the mask made of it; border: the side tiles
+        self.last_ms = {"pre": (t1 - t0) / 1e6, "infer": (t2 - t1) / 1e6, "border": (t4 - t3) / 1e6,
+                        "post": (t3 - t2 + t5 - t4) / 1e6}
         return Mask(frame.frame_id, dyn, dets, "detector")
 
     def _border_probability(self, frame: Frame, found: np.ndarray) -> np.ndarray | None:
