@@ -46,10 +46,6 @@ perception:
     dilate_px: 8
     selfie:
       snap_fraction: 0.5
-      # At 0.4x a person cut by the side edge scores 0 until a good part of the body is in
-      # view: the side bands, in 240 px tiles, go through the model once more, magnified
-      # (perception/border_tiles.py; a second inference per detection).
-      border_tile_px: 240
   session:
     cpu_threads: 1          # ONNX Runtime intra-op threads: the model runs on the perception thread
   # Masks move with their own flow as well as the camera, and a person cut by the image edge

@@ -61,7 +61,10 @@ class SelfieConfig:
     # (frame px) along the left and right edges go through the model once more, as one mosaic
     # input, and those of their blobs that touch the side edge join the frame's probability.
     # The full view holds a 640 px frame at 0.4x, where a person cut by the edge scores 0 until
-    # ~60 px of the body are in view. 0 = off.
+    # ~60 px of the body are in view. 0 = off. Off in the CPU profile: on generated sequences
+    # it raised recall at the edges but, where a person the full view found stands beside
+    # furniture at the edge, a tile's blob over both masked the furniture too, and in crowded
+    # views, with little static scene left, that cost pose spikes (`rgs-edge bench tracker`).
     border_tile_px: int = 0
     # ... on every this-many-th detection (the mosaic is a second inference).
     border_every: int = 1
