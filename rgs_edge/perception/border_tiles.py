@@ -50,7 +50,8 @@ def side_tiles(frame_w: int, frame_h: int, tile_px: int, in_w: int, in_h: int, g
         raise ShapeError(f"border tiles: tile_px must be >= 16 frame px, got {tile_px}")
     size = min(tile_px, frame_h, frame_w // 2)
     if size < 16:
-        raise ShapeError(f"border tiles: a {frame_w}x{frame_h} frame is too small for side tiles")
+        raise ShapeError(f"border tiles: a {frame_w}x{frame_h} frame is too small for side tiles "
+                         f"(perception.detect.selfie.border_tile_px 0 turns them off)")
     n = -(-frame_h // size)
     ys = np.linspace(0, frame_h - size, n).round().astype(int) if n > 1 else np.zeros(1, int)
     slot = min((in_w - gap_px) // 2, in_h // n)
@@ -65,7 +66,7 @@ def side_tiles(frame_w: int, frame_h: int, tile_px: int, in_w: int, in_h: int, g
 
 def mosaic_input(rgb: np.ndarray, tiles: tuple[Tile, ...], in_w: int, in_h: int) -> np.ndarray:
     """rgb (H,W,3) uint8 -> (1,in_h,in_w,3) float32 in 0..1: each tile's crop resized into its
-    slot (area filter), the rest 0 (the letterbox's padding value)."""
+    slot (bilinear: a cheap filter for a 2x reduction), the rest 0 (the letterbox's padding value)."""
     check_array("border tiles rgb", rgb, (None, None, 3), np.uint8)
     img = np.zeros((in_h, in_w, 3), np.uint8)
     for t in tiles:
