@@ -24,6 +24,7 @@ import numpy as np
 
 from rgs_edge.core.checks import check_array
 from rgs_edge.errors import ShapeError
+from rgs_edge.perception.masks import components
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,17 +95,16 @@ def edge_probability(prob_in: np.ndarray, tiles: tuple[Tile, ...], found: np.nda
             continue
         p = cv2.resize(np.ascontiguousarray(prob_in[t.my:t.my + t.mh, t.mx:t.mx + t.mw], np.float32),
                        (gx1 - gx0, gy1 - gy0), interpolation=cv2.INTER_LINEAR)
-        above = (p > threshold).view(np.uint8)
+        above = p > threshold
         col = 0 if t.side == "left" else p.shape[1] - 1
         if not above[:, col].any():
             continue
-        n, lab = cv2.connectedComponents(above, connectivity=8)
+        n, lab, stats = components(above)
         keep = np.zeros(n, bool)
         keep[lab[:, col]] = True
         keep[0] = False
-        area = np.bincount(lab.ravel(), minlength=n)
         covered = np.bincount(lab.ravel(), weights=found[gy0:gy1, gx0:gx1].ravel(), minlength=n)
-        keep &= covered <= max_overlap * area
+        keep &= covered <= max_overlap * stats[:, cv2.CC_STAT_AREA]
         if not keep.any():
             continue
         kept = np.where(keep[lab], p, np.float32(0))

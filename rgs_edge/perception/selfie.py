@@ -149,7 +149,7 @@ class SelfieSegmenter:
         h, w = frame.depth_m.shape
         prob = selfie_grid_prob(prob_in, lb, h, w, self.cfg.detect)
         t3 = time.perf_counter_ns()
-        border = self._border_probability(frame, prob > self.cfg.detect.selfie.threshold)
+        border = self._border_probability(frame, prob)
         if border is not None:
             prob = np.maximum(prob, border)
         t4 = time.perf_counter_ns()
@@ -162,10 +162,11 @@ class SelfieSegmenter:
                         "post": (t3 - t2 + t5 - t4) / 1e6}
         return Mask(frame.frame_id, dyn, dets, "detector")
 
-    def _border_probability(self, frame: Frame, found: np.ndarray) -> np.ndarray | None:
+    def _border_probability(self, frame: Frame, prob: np.ndarray) -> np.ndarray | None:
         """The side tiles' edge blobs (perception/border_tiles.py) on the post grid, those the
-        full view's blobs `found` (grid bool) cover for at most selfie.border_max_overlap; on
-        every selfie.border_every-th detection with selfie.border_tile_px > 0, else None."""
+        full view's blobs (its probability `prob` on that grid over the threshold) cover for at
+        most selfie.border_max_overlap; on every selfie.border_every-th detection with
+        selfie.border_tile_px > 0, else None."""
         sc = self.cfg.detect.selfie
         self._n_detections += 1
         if sc.border_tile_px <= 0 or (self._n_detections - 1) % sc.border_every:
@@ -175,6 +176,7 @@ class SelfieSegmenter:
             self._tiles = ((w, h), side_tiles(w, h, sc.border_tile_px, self.in_w, self.in_h, sc.border_gap_px))
         tiles = self._tiles[1]
         with span("perception.detect.border"):
-            prob = self._infer(mosaic_input(frame.rgb, tiles, self.in_w, self.in_h))
+            tile_prob = self._infer(mosaic_input(frame.rgb, tiles, self.in_w, self.in_h))
             step, _, _ = post_grid(h, w, self.cfg.detect)
-            return edge_probability(prob, tiles, found, step, sc.threshold, sc.border_max_overlap)
+            return edge_probability(tile_prob, tiles, prob > sc.threshold, step, sc.threshold,
+                                    sc.border_max_overlap)
