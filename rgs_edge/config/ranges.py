@@ -35,7 +35,7 @@ RANGES: dict[str, dict[str, str]] = {
         "every": ">=1", "surface_fraction": _UNIT, "flow_px": ">=0", "flow_min_eig": ">=0", "flow_fb_px": ">=0",
         "flow_surface_fraction": _UNIT, "max_fraction": _UNIT, "max_free_fraction": _UNIT, "dilate_px": ">=0",
         "left_behind_m": ">=0", "flow_fb_rel": "[0,1]", "flow_patch_stride": "[0,16]",
-        "flow_refine_iterations": "[-1,100]"},
+        "flow_refine_iterations": "[-1,100]", "classless_dilate_px": ">=0", "classless_max_overlap": _UNIT},
     "ResidualConfig": {"radius_px": ">=1", "min_points": ">=2", "frames": ">=1", "residual_tol_px": ">=0"},
     "KeyframePolicyConfig": {
         "n_min": ">=0", "rho": _UNIT, "t_gap": ">=1", "orb_ref_ratio": _UNIT, "orb_min_frames": ">=0",

@@ -190,6 +190,8 @@ class MaskScheduler:
             if motion is not None:
                 if self.cfg.motion.dilate_px > 0:
                     motion = dilate(motion, self.cfg.motion.dilate_px)
+                if self.cfg.motion.classless_dilate_px > 0 and motion.any():
+                    motion = self._classless_margin(motion, cls)
                 # The check's grid and its growth to surfaces spill past a moving object's outline too.
                 motion = self._trimmed(motion, frame.depth_m)
         residual = None
@@ -445,6 +447,13 @@ class MaskScheduler:
             moved = propagate_mask(Mask(f, reg), depths[f], T, K, frame.frame_id).dynamic
             out = moved if out is None else out | moved
         return out
+
+    def _classless_margin(self, motion: np.ndarray, cls: Mask | None) -> np.ndarray:
+        """motion (H,W) bool plus a margin of motion.classless_dilate_px around its regions that
+        the class mask cls covers for at most classless_max_overlap (all of them without one)."""
+        cm = self.cfg.motion
+        free = motion if cls is None else regions_not_covered(motion, cls.dynamic, cm.classless_max_overlap)
+        return motion | dilate(free, cm.classless_dilate_px) if free.any() else motion
 
     def _motion(self, frame: Frame, poses: dict[int, np.ndarray], K: np.ndarray,
                 detected_now: bool = False) -> np.ndarray | None:

@@ -301,6 +301,12 @@ class MotionConfig:
     # regions come from the newest tracked frame, behind the object's motion. 0 = none (the
     # CPU profile's: with it dynamic-pixel recall rose, the tracker's ATE did not).
     dilate_px: int = 0
+    # ... the same margin, only around the motion regions the class mask covers for at most
+    # classless_max_overlap of their area: what moves without a class (a pushed box, a cart)
+    # has no class mask and its dilation around it, while a person's motion regions lie
+    # inside theirs, where a margin adds only static scene beside the person. 0 = none.
+    classless_dilate_px: int = 0
+    classless_max_overlap: float = 0.5
     # Regions carried from the check's frame to later ones move with their own flow
     # (perception.propagate.flow_mode), not only with the camera: the check runs on the newest
     # tracked frame, schedule.pose_lag_frames and more behind. Needs perception.propagate.flow.
@@ -317,8 +323,11 @@ class MotionConfig:
 
     def validate(self, path: str = "perception.motion") -> None:
         for key in ("region_fraction", "surface_fraction", "flow_surface_fraction", "max_fraction",
-                    "max_free_fraction"):
+                    "max_free_fraction", "classless_max_overlap"):
             _check_fraction(path, key, getattr(self, key))
+        if self.dilate_px < 0 or self.classless_dilate_px < 0:
+            raise ConfigError(f"{path}: dilate_px and classless_dilate_px must be >= 0, got "
+                              f"{self.dilate_px} and {self.classless_dilate_px}")
         for key in ("every", "ref_gap", "downscale"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{path}.{key}: must be >= 1, got {getattr(self, key)}")

@@ -489,3 +489,44 @@ def test_left_behind_needs_the_propagation_grid():
 
     with pytest.raises(ConfigError, match="left_behind_m"):
         PerceptionConfig(propagate=PropagateConfig(scale=1), motion=MotionConfig(left_behind_m=0.3)).validate()
+
+
+def _person_and_box_masks(**motion):
+    """A walking person the oracle detector finds and a box sliding without a class, both in
+    front of the wall; class or motion, a detection every 2nd frame. -> (masks, person truth,
+    box truth) per frame."""
+    walker = lambda i: Patch(1.5, -0.6 + 0.03 * i, -0.2 + 0.03 * i, -0.3, 0.4, (255, 0, 0))
+    box = lambda i: Patch(2.0, 0.3 + 0.06 * i, 0.8 + 0.06 * i, 0.0, 0.35, (0, 255, 0))
+    frames, person, poses = _sequence(12, lambda i: [WALL, walker(i), box(i)])
+    boxes = {i: render(poses[i], [WALL, walker(i), box(i)])[2] == 2 for i in range(12)}
+    cfg = PerceptionConfig(schedule=ScheduleConfig(every_n=2), combine="class_or_motion",
+                           motion=MotionConfig(min_region_px=30, downscale=1, every=1, **motion))
+    return _run(MaskScheduler(cfg, OracleDetector(person)), frames, poses), person, boxes
+
+
+def test_classless_dilate_px_adds_a_margin_to_what_moves_without_a_class_only():
+    plain, person, boxes = _person_and_box_masks()
+    wide, _, _ = _person_and_box_masks(classless_dilate_px=6)
+    everywhere, _, _ = _person_and_box_masks(classless_dilate_px=6, classless_max_overlap=1.0)
+    on_box = by_person = by_person_everywhere = 0
+    for i in range(6, 12):
+        a, b, e, p, bx = plain[i].dynamic, wide[i].dynamic, everywhere[i].dynamic, person[i], boxes[i]
+        # A margin: nothing of the person or the box lost (the trim may take a little more of
+        # the wall behind a wider outline).
+        assert not (a & ~b & (p | bx)).any()
+        beside_person = dilate(p, 8) & ~dilate(bx, 8)
+        on_box += np.count_nonzero(b & ~a & bx)
+        by_person += np.count_nonzero(b & ~a & beside_person)
+        by_person_everywhere += np.count_nonzero(e & ~a & beside_person)
+    assert on_box > 0  # the box's outline, which the check's regions fall short of
+    assert by_person == 0  # the person's motion regions lie in their class mask: no margin there
+    assert by_person_everywhere > 0  # ... which a margin around every region would add
+
+
+def test_classless_margin_config_errors():
+    from rgs_edge.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="classless_dilate_px"):
+        MotionConfig(classless_dilate_px=-1).validate()
+    with pytest.raises(ConfigError, match="classless_max_overlap"):
+        MotionConfig(classless_max_overlap=1.5).validate()
