@@ -347,8 +347,9 @@ class StillConfig:
     enabled: bool = False
     # A blob followed for at least min_s (sensor time) that never moved is taken out of the class
     # mask. Moved: off_detections detections found less than min_overlap of the voxels (voxel_m)
-    # it filled when first seen still filled by it (or next to its voxels); the segmenter's blob
-    # on a static object flickers over its parts and is off now and then. A walking person
+    # it filled when first seen still filled by it (or next to its voxels), and less than
+    # min_overlap of the new blob's voxels in the first ones (or next to them): the segmenter's
+    # blob on a static object flickers over its parts and is off now and then. A walking person
     # leaves the first voxels for good within a second; one who walked and then stands still
     # stays masked (their track moved).
     min_s: float = 2.0

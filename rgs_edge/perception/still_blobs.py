@@ -8,13 +8,14 @@ loses.
 Each detection's blobs are followed in world coordinates: a blob's front points (the nearer half
 of its back-projected depth, placed with the tracked pose) continue the track whose last place
 is nearest. A track keeps the voxels (voxel_m) its blob filled when first seen. A detection
-whose blob fills (or neighbours) less than min_overlap of them finds it off its first place;
-after off_detections of those, or once the motion check flags motion_share of the blob, the
-track has moved, for good. A walking person leaves the place they were first seen empty; the
-segmenter's blob on a static object flickers over its parts and is off now and then. Neither a
-centroid nor the share of the new blob in the old place tells them apart: the part of a large
-object that the view shows shifts by decimetres as the camera moves, and a blob first seen small
-grows, while what it filled stays filled.
+whose blob fills (or neighbours) less than min_overlap of them, and lies outside them for more
+than min_overlap of its own voxels, finds it off its first place; after off_detections of
+those, or once the motion check flags motion_share of the blob, the track has moved, for good.
+A walking person leaves the place they were first seen empty; the segmenter's blob on a static
+object flickers over its parts, and a part fills little of the first place but lies in it.
+Neither a centroid nor either share alone tells them apart: the part of a large object that the
+view shows shifts by decimetres as the camera moves, and a blob first seen small grows, while
+what it filled stays filled.
 
 A blob whose track has been seen for min_s and never moved is spared (taken out of the class
 mask) when the detector is unsure of it: its detections score max_score or less. The segmenter's
@@ -152,7 +153,7 @@ def associate(tracks: list[StillTrack], points_w: list[np.ndarray], t_s: float,
     """Blobs of one detection (their front points, blob_points_w) onto the tracks: nearest last
     place (median of the points) within cfg.assoc_m, each track taken once, nearest pairs first;
     a matched blob that fills (or neighbours) less than cfg.min_overlap of the track's first
-    voxels is off them, and the track's cfg.off_detections-th such blob marks it moved (decided
+    voxels, and has less than cfg.min_overlap of its own in them (or next to them), is off them, and the track's cfg.off_detections-th such blob marks it moved (decided
     only between blobs of cfg.min_voxels voxels or more: a track first seen smaller gathers its
     first voxels over its next blobs). moving (n,) bool: blobs the motion check saw move, whose
     tracks are moved at once. Unmatched blobs start tracks; tracks unseen for cfg.forget_s are
@@ -194,7 +195,10 @@ def associate(tracks: list[StillTrack], points_w: list[np.ndarray], t_s: float,
                 # a sliver): the first place grows with what the track shows until it has enough.
                 anchor = np.union1d(anchor, keys)
             elif keys.size >= cfg.min_voxels:
-                n_off += _filled(anchor, keys) < cfg.min_overlap
+                # Off: the blob fills little of the first place and lies mostly elsewhere. A
+                # part of the first place (the segmenter's blob on a static object flickers over
+                # its parts) is not a move.
+                n_off += _filled(anchor, keys) < cfg.min_overlap and _filled(keys, anchor) < cfg.min_overlap
         out[slot[b]] = replace(t, anchor_keys=anchor, last_w=c, t_last_s=t_s, n_off=n_off,
                                moved=t.moved or n_off >= cfg.off_detections or seen_moving)
     return out, slot

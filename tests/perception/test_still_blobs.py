@@ -51,6 +51,26 @@ def test_a_static_blob_that_flickers_over_its_parts_is_spared_after_min_s():
     assert not is_still(tracks[0], tracks[0].t_first_s + CFG.min_s - 0.1, CFG)
 
 
+def test_a_blob_on_a_small_part_of_its_first_place_is_not_a_move():
+    """The segmenter's blob on a static object shrinks to a small part of it now and then (the
+    photo-textured box on a table, first seen with the table top): filling little of the first
+    place, but lying in it, the blob has not moved."""
+    def table(seed: int) -> np.ndarray:  # a 1.2 x 0.4 m top at 2 m, seen with the box on it
+        rng = np.random.default_rng(seed)
+        return np.column_stack([rng.uniform(0.0, 1.2, 3000), rng.uniform(0.0, 0.4, 3000), rng.uniform(2.0, 2.1, 3000)])
+
+    tracks, _ = associate([], [table(0)], 0.0, CFG)
+    rng = np.random.default_rng(5)
+    for k in range(1, 40):
+        x0 = rng.uniform(0.3, 0.7)  # within assoc_m of the last place
+        part = table(k)
+        part = part[(part[:, 0] >= x0) & (part[:, 0] < x0 + 0.2)]  # the box, or a piece of the top
+        assert still_filled(tracks[0].anchor_keys, part, CFG.voxel_m) < CFG.min_overlap  # little of it
+        tracks, slot = associate(tracks, [part], k / 15, CFG)
+        assert slot == [0] and not tracks[0].moved, k
+    assert is_still(tracks[0], 39 / 15, CFG)
+
+
 def test_a_walking_person_is_never_spared_even_when_they_stop():
     tracks = []
     for k in range(60):
