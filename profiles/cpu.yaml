@@ -80,11 +80,6 @@ perception:
     # background a walking person has uncovered since (nothing nearer than 0.3 m x max(1, z)
     # behind the carried region).
     left_behind_m: 0.3
-    # What moves without a class (a pushed box) has no class mask and no 8 px margin of one,
-    # and the check's surfaces stop short of its outline: its regions get the same margin;
-    # people's, inside their class mask's, do not (`rgs-edge bench tracker` prints recall and
-    # static pixels masked).
-    classless_dilate_px: 8
   # ... and what neither sees (a close torso without a head, in a plaid shirt that defeats
   # the flow's round trip) the tracker does: matches its pose rejects, clustered and moving
   # alike, mask their region for the next frames (perception/residual_regions.py).

@@ -304,7 +304,9 @@ class MotionConfig:
     # ... the same margin, only around the motion regions the class mask covers for at most
     # classless_max_overlap of their area: what moves without a class (a pushed box, a cart)
     # has no class mask and its dilation around it, while a person's motion regions lie
-    # inside theirs, where a margin adds only static scene beside the person. 0 = none.
+    # inside theirs, where a margin adds only static scene beside the person. 0 = none (the
+    # CPU profile's: on a 15 Hz camera the check's false regions on the static scene got the
+    # margin too, and the tracker's ATE there doubled; `rgs-edge bench tracker` compares).
     classless_dilate_px: int = 0
     classless_max_overlap: float = 0.5
     # Regions carried from the check's frame to later ones move with their own flow

@@ -43,7 +43,7 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "motion.propagate_flow": False, "motion.dilate_px": 0, "motion.left_behind_m": 0.3,
                "motion.flow_fb_rel": 0.03, "motion.flow_patch_stride": 0, "motion.flow_refine_iterations": -1,
                "detect.selfie.border_tile_px": 0, "detect.selfie.border_every": 1, "detect.selfie.border_gap_px": 32,
-               "detect.selfie.border_max_overlap": 0.3, "motion.classless_dilate_px": 8,
+               "detect.selfie.border_max_overlap": 0.3, "motion.classless_dilate_px": 0,
                "motion.classless_max_overlap": 0.5}
 
 
