@@ -92,7 +92,8 @@ def still_filled(anchor_keys: np.ndarray, p_w: np.ndarray, voxel_m: float) -> fl
 
 
 def _filled(anchor_keys: np.ndarray, keys: np.ndarray) -> float:
-    """still_filled on the blob's own voxel keys (sorted, unique; none: 0)."""
+    """still_filled on the blob's own voxel keys (sorted, unique; none: 0): the share of
+    anchor_keys in or next to keys (either may be the first place)."""
     if keys.size == 0 or anchor_keys.size == 0:
         return 0.0
     return float(np.isin(anchor_keys, with_neighbours(keys), assume_unique=True).mean())
@@ -153,9 +154,10 @@ def associate(tracks: list[StillTrack], points_w: list[np.ndarray], t_s: float,
     """Blobs of one detection (their front points, blob_points_w) onto the tracks: nearest last
     place (median of the points) within cfg.assoc_m, each track taken once, nearest pairs first;
     a matched blob that fills (or neighbours) less than cfg.min_overlap of the track's first
-    voxels, and has less than cfg.min_overlap of its own in them (or next to them), is off them, and the track's cfg.off_detections-th such blob marks it moved (decided
-    only between blobs of cfg.min_voxels voxels or more: a track first seen smaller gathers its
-    first voxels over its next blobs). moving (n,) bool: blobs the motion check saw move, whose
+    voxels, and has less than cfg.min_overlap of its own in them (or next to them), is off them,
+    and the track's cfg.off_detections-th such blob marks it moved (decided only between blobs
+    of cfg.min_voxels voxels or more: a track first seen smaller gathers its first voxels over
+    its next blobs). moving (n,) bool: blobs the motion check saw move, whose
     tracks are moved at once. Unmatched blobs start tracks; tracks unseen for cfg.forget_s are
     dropped; blobs without points match nothing and start nothing. -> (the new track list, per
     blob its index in that list or None)."""
