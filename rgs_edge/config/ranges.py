@@ -99,7 +99,7 @@ RANGES: dict[str, dict[str, str]] = {
     "StageRealtimeConfig": {k: "[0,99]" for k in ("perception", "tracker", "writer", "restoration")},
     "MallocConfig": {"mmap_threshold_mb": "[0,1024]", "trim_threshold_mb": "[0,1024]"},
     "RuntimeConfig": {
-        "ring_capacity": ">=1", "realtime_ring_capacity": ">=1", "max_frame_age_ms": ">=0",
+        "ring_capacity": ">=1", "realtime_ring_capacity": ">=1", "max_frame_age_ms": ">=0", "max_stale_in_row": ">=1",
         "keyframe_queue_capacity": ">=1", "refine_slice_s": ">0", "mapper_stall_s": ">0", "stop_drain_s": ">0",
         "run_json_period_s": ">0", "progress_log_period_s": ">0"},
     "ProfilingConfig": {"sample_period_s": ">0", "trace_max_records": ">=1"},

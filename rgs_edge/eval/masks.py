@@ -108,9 +108,11 @@ def _static_bands(wrong: np.ndarray, gt: np.ndarray) -> tuple[float, float, floa
     return a / n, b / n, (d.size - a - b) / n
 
 
-def score_mask_dir(used_dir: Path, gt_dir: Path) -> MaskScore | None:
+def score_mask_dir(used_dir: Path, gt_dir: Path, only_used: bool = False) -> MaskScore | None:
     """The masks a run used (OUT/masks/<name>.png, from --save-masks) against gt_dir/<name>.png.
-    None when gt_dir is absent or empty (a static sequence: frames_scored 0, static_masked_fraction)."""
+    None when gt_dir is absent or empty (a static sequence: frames_scored 0, static_masked_fraction).
+    A frame without a saved mask counts as nothing masked; with only_used it is not scored (a
+    real-time run's dropped frames: never tracked, so no mask of theirs reached the tracker)."""
     from rgs_edge.io.masks import read_mask_png
 
     used_dir, gt_dir = Path(used_dir), Path(gt_dir)
@@ -120,6 +122,8 @@ def score_mask_dir(used_dir: Path, gt_dir: Path) -> MaskScore | None:
     for gt_path in sorted(gt_dir.glob("*.png")):
         g = read_mask_png(gt_path)
         used_path = used_dir / gt_path.name
+        if only_used and not used_path.is_file():
+            continue
         gts.append(g)
         preds.append(read_mask_png(used_path) if used_path.is_file() else None)
     if not gts:

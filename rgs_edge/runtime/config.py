@@ -116,6 +116,11 @@ class RuntimeConfig:
     # Real-time mode: a stage drops a frame older than this when it dequeues it (ms since the
     # frame arrived; 0 = off, the rings alone bound the latency). Counted as a drop.
     max_frame_age_ms: float = 0.0
+    # ... but at most this many in a row; the next one is processed however old it is. The
+    # tracker predicts a frame's pose from the last two and searches its matches near there: a
+    # run of dropped frames as long as the overload (a burst of stale frames after the host
+    # stalled) left a gap it tracked across with a pose centimetres off, and the map kept it.
+    max_stale_in_row: int = 1
     # Keyframes queued for restoration/mapping; offline blocks the tracker when full (every
     # keyframe mapped), realtime drops the oldest (counted).
     keyframe_queue_capacity: int = 2
@@ -142,7 +147,7 @@ class RuntimeConfig:
     gc_freeze: bool = True
 
     def validate(self, path: str = "runtime") -> None:
-        for key in ("ring_capacity", "realtime_ring_capacity", "keyframe_queue_capacity"):
+        for key in ("ring_capacity", "realtime_ring_capacity", "keyframe_queue_capacity", "max_stale_in_row"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{path}.{key}: must be >= 1, got {getattr(self, key)}")
         for key in ("refine_slice_s", "mapper_stall_s", "stop_drain_s", "run_json_period_s",

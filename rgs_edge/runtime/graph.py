@@ -94,7 +94,8 @@ class Graph:
             self.perception = PerceptionWork(parts.masks, parts.detector, parts.tracker_input)
             nxt = frame_ring("perception>tracker")
             self.threads.append(StageThread(self.perception, ring, nxt, control, profiler,
-                                            sync=sync, max_age_ms=max_age))
+                                            sync=sync, max_age_ms=max_age,
+                                            max_stale_in_row=rt.max_stale_in_row))
             ring = nxt
         # keyframes -> [restoration] -> [mapper]
         self.kf_sink: KeyframeSink | None = None
@@ -132,7 +133,8 @@ class Graph:
                                    pose_feedback=parts.pose_feedback, observers=tuple(parts.track_observers))
         writer_ring = control.add_ring(Ring("tracker>writer", max(rt.ring_capacity, 8), "block"))
         self.tracker_thread = StageThread(self.tracker, ring, writer_ring, control, profiler,
-                                          max_age_ms=max_age, also_close=(kf_ring,) if kf_ring is not None else (),
+                                          max_age_ms=max_age, max_stale_in_row=rt.max_stale_in_row,
+                                          also_close=(kf_ring,) if kf_ring is not None else (),
                                           after_output=self.tracker.after_output)
         self.threads.append(self.tracker_thread)
         self.writer = WriterWork(self.out_dir, profiler, save_masks=save_masks,

@@ -55,7 +55,7 @@ class StageThread(threading.Thread):
 
     def __init__(self, work: Work, inbox: Ring, outbox: Ring | None, control: RunControl,
                  profiler: Profiler, sync: Callable[[], None] | None = None, max_age_ms: float = 0.0,
-                 also_close: tuple[Ring, ...] = (), after_output: Callable[[], None] | None = None):
+                 max_stale_in_row: int = 1, also_close: tuple[Ring, ...] = (), after_output: Callable[[], None] | None = None):
         super().__init__(name=f"rgs-{work.name}", daemon=True)
         self.work = work
         self.inbox = inbox
@@ -64,6 +64,10 @@ class StageThread(threading.Thread):
         self.profiler = profiler
         self.sync = sync
         self.max_age_ns = int(max_age_ms * 1e6)
+        # stale frames dropped one after another at most (then the next one is processed however
+        # old): a run of them is a gap in the stream as long as the overload
+        self.max_stale_in_row = max_stale_in_row
+        self._stale_run = 0
         self.also_close = also_close  # side outputs fed by the work (the tracker's keyframe ring)
         # the work's own follow-up once an item's result is handed on (the tracker's map upkeep):
         # on this thread before the next item, outside the item's run time, inside its CPU time
@@ -100,10 +104,13 @@ class StageThread(threading.Thread):
                     break
                 frame_id = pkt.frame_id
                 t_start = now_ns()
-                if self.max_age_ns and t_start - pkt.t_arrival_ns > self.max_age_ns:
+                if self.max_age_ns and t_start - pkt.t_arrival_ns > self.max_age_ns and \
+                        self._stale_run < self.max_stale_in_row:
+                    self._stale_run += 1
                     self.stale_dropped += 1
                     self.profiler.drop(f"{self.stage}:stale", frame_id)
                     continue
+                self._stale_run = 0
                 spans.take()  # nothing from before this item
                 c_start = spans.thread_cpu_ns()
                 out = self.work.process(pkt)

@@ -31,6 +31,10 @@ def test_score_mask_dir_recall_and_iou(tmp_path):
     assert abs(s.static_masked_fraction - (20 / 100 + 0 + 0) / 3) < 1e-9  # frame 1's 20 extra px
     write_mask(used / "3.0.png", np.ones((10, 10), bool))  # a frame with nothing dynamic, all masked
     assert abs(score_mask_dir(used, gt).static_masked_fraction - (0.2 + 0 + 1.0) / 3) < 1e-9
+    # only_used: frame 2 (no saved mask, a real-time run's dropped frame) is left out
+    su = score_mask_dir(used, gt, only_used=True)
+    assert su.frames_scored == 1 and abs(su.recall_pooled - 0.5) < 1e-9
+    assert abs(su.static_masked_fraction - (0.2 + 1.0) / 2) < 1e-9
     static_gt = tmp_path / "static_gt"
     static_gt.mkdir()
     write_mask(static_gt / "3.0.png", np.zeros((10, 10), bool))

@@ -323,6 +323,28 @@ def test_max_frame_age_drops_stale_frames_at_the_stage(tmp_path):
     assert s.frames_processed + s.frames_dropped == s.frames_read
 
 
+def test_stale_frames_are_never_dropped_two_in_a_row(tmp_path):
+    # a 30 ms tracker fed every 10 ms: all but the newest queued frame are stale, so the tracker alternates between
+    # dropping one and tracking the next (max_stale_in_row 1); with 3, runs of 3 drops
+    def stale_runs(tmp, limit):
+        s, _, (trk,) = run_fake(tmp, n=40, track_s=0.03, source_kw={"fps": 100.0},
+                                overrides=("runtime.mode=realtime", "runtime.realtime_ring_capacity=8",
+                                           "runtime.max_frame_age_ms=15", f"runtime.max_stale_in_row={limit}"))
+        recs = [json.loads(line) for line in (tmp / "timings.jsonl").read_text().splitlines()]
+        stale = {r["f"] for r in recs if r["k"] == "drop" and r["ring"] == "tracker:stale"}
+        taken = sorted(stale | set(trk.seen))  # what the tracker dequeued, in order
+        runs, run = [], 0
+        for f in taken:
+            run = run + 1 if f in stale else 0
+            runs.append(run)
+        return max(runs), len(stale)
+
+    longest, n_stale = stale_runs(tmp_path / "one", 1)
+    assert n_stale > 0 and longest == 1
+    longest, n_stale = stale_runs(tmp_path / "three", 3)
+    assert longest == 3
+
+
 def test_supervisor_failure_stops_every_stage(tmp_path, monkeypatch):
     from rgs_edge.profiling import probes
 

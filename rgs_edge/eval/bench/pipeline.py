@@ -79,7 +79,7 @@ class PipelineRun:
     span_cpu_ms: dict[str, float]  # thread CPU ms per item of its stage, per named part
     e2e_ms: dict[str, float | None]  # end-to-end latency p50, p99, max
     ate_rmse_cm: float | None
-    recall_pooled: float | None
+    recall_pooled: float | None  # paced runs: over the frames they processed (dropped ones never tracked)
     out_dir: str
     # where latency accumulates: per stage, wall ms an item waited in the ring before the stage
     # took it and ms the stage ran on it (p50, p99 each)
@@ -209,7 +209,7 @@ def pipeline_run(cfg, kind: str, source_spec: str, out: Path, frames: int,
         from rgs_edge.eval.trajectory_metrics import evaluate_trajectory
 
         ate = evaluate_trajectory(seq_dir / "groundtruth.txt", out / "trajectory.txt").rmse_cm
-        ms = score_mask_dir(out / "masks", seq_dir / "masks_gt")
+        ms = score_mask_dir(out / "masks", seq_dir / "masks_gt", only_used=kind in LATENCY_KINDS)
         recall = ms.recall_pooled if ms else None
     e2e = lat["end_to_end"]
     return PipelineRun(kind, summary.frames_processed, summary.frames_dropped, rep["throughput"]["fps"],
@@ -318,7 +318,8 @@ def format_pipeline(res: PipelineBenchResult | PipelineRepeats) -> str:
                      f"{_f(r.e2e_ms.get('p50'), '8.1f')} {_f(r.e2e_ms.get('p99'), '8.1f')} {r.dropped:7d} "
                      f"{_f(r.ate_rmse_cm, '7.3f')} {_f(r.recall_pooled, '6.3f')}")
     lines.append("(fps: steady output rate; /decode: against the decode-only rate; CPU fps: frames per "
-                 "second of the whole process's CPU time, the rate two free cores would give at most x2)")
+                 "second of the whole process's CPU time, the rate two free cores would give at most x2; "
+                 "recall of the paced runs: over the frames they processed)")
     for r in res.runs:
         lines += ["", f"[{r.kind}] thread CPU ms per frame by stage, and wall p50 ms per item:"]
         for name in r.stage_p50_ms:
