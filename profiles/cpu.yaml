@@ -36,6 +36,10 @@ perception:
   # to a fast camera the union masked most of the static view and starved the tracker.
   detect:
     memory_max_overlap: 0.3
+    # ... or, of a carried region it found in part, what lies over 24 px from it: two people
+    # close together are one carried region, and finding one of them dropped the other (at
+    # 16 px a fast camera's person, shifted farther over a period, also left bands beside them).
+    memory_apart_px: 24
     # The segmenter also fires on posters and other pictures of people: a part of its mask
     # flush with its surroundings (no depth step along its outline) is a picture, not a body.
     flush_min_fraction: 0.15

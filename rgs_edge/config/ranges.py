@@ -19,7 +19,7 @@ RANGES: dict[str, dict[str, str]] = {
     "SourceConfig": {"max_assoc_dt_s": ">0", "max_depth_m": ">0", "synth_frames": ">=2", "synth_seed": ">=0",
                      "preload_max_mb": ">=0"},
     "SessionConfig": {"cpu_threads": ">=0", "warmup_runs": ">=0"},
-    "DetectConfig": {"dilate_px": ">=0", "memory_max_overlap": _UNIT, "memory_max_s": ">=0", "memory_min_score": _UNIT, "flush_min_fraction": _UNIT, "flush_jump_m": ">0"},
+    "DetectConfig": {"dilate_px": ">=0", "memory_max_overlap": _UNIT, "memory_apart_px": ">=0", "memory_max_s": ">=0", "memory_min_score": _UNIT, "flush_min_fraction": _UNIT, "flush_jump_m": ">0"},
     "StillConfig": {
         "min_s": ">=0", "voxel_m": ">0", "min_overlap": _UNIT, "min_voxels": ">=1", "off_detections": ">=1",
         "motion_share": _UNIT, "assoc_m": ">0", "forget_s": ">0", "step": "[1,16]", "max_score": _UNIT},

@@ -165,7 +165,8 @@ class MaskScheduler:
             # With detect.memory_max_overlap < 1 only what the new detection missed entirely
             # joins it: a carried copy of a person found again is the same person, older and
             # shifted, and only widens the mask beside the person.
-            carried = regions_not_covered(carried, detected.dynamic, self.cfg.detect.memory_max_overlap)
+            carried = regions_not_covered(carried, detected.dynamic, self.cfg.detect.memory_max_overlap,
+                                          self.cfg.detect.memory_apart_px)
             union = detected.dynamic | carried
             if self.cfg.detect.memory_max_s > 0:
                 with span("perception.kept"):
@@ -241,7 +242,8 @@ class MaskScheduler:
         gray, gray_s = self._grays_for(frame)
         for t_seen, rec, older in groups:
             carried = self._propagate(rec, frame, poses, K).dynamic
-            region = standing_out(regions_not_covered(carried, detected, dc.memory_max_overlap), frame.depth_m,
+            region = standing_out(regions_not_covered(carried, detected, dc.memory_max_overlap, dc.memory_apart_px),
+                                  frame.depth_m,
                                   dc.flush_jump_m, _KEPT_MIN_SHARE)
             if not region.any():
                 continue

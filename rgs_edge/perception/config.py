@@ -122,6 +122,12 @@ class DetectConfig:
     # (the person was missed, not found again a little shifted: that copy only widens the
     # mask beside the person). 1 = always join (the plain union).
     memory_max_overlap: float = 1.0
+    # ... and of a carried region the new detection covers for more, the parts farther than
+    # this (px) from it join when one is at least memory_max_overlap of the region: two
+    # people close together are one carried region (their dilated masks touch), and the new
+    # detection finding one of them dropped the other. A copy of a person found again, shifted
+    # by less than this, leaves nothing beside them. 0 = whole regions only.
+    memory_apart_px: int = 0
     # A carried region that the new detection does not find again is kept on, chained from
     # detection to detection, while it stands in front of its surroundings in depth (the
     # detector lost a person who is still there: cut by the image edge, bent, half hidden),
@@ -151,6 +157,8 @@ class DetectConfig:
 
     def validate(self, path: str = "perception.detect") -> None:
         _check_fraction(path, "memory_max_overlap", self.memory_max_overlap)
+        if self.memory_apart_px < 0:
+            raise ConfigError(f"{path}.memory_apart_px: must be >= 0, got {self.memory_apart_px}")
         if self.memory_max_s < 0:
             raise ConfigError(f"{path}.memory_max_s: must be >= 0, got {self.memory_max_s}")
         _check_fraction(path, "memory_min_score", self.memory_min_score)

@@ -301,10 +301,17 @@ def drop_flush_blobs(mask: np.ndarray, depth_m: np.ndarray, jump_m: float, min_f
     return mask & ~(gone_px & ~near_kept), int(np.count_nonzero(drop))
 
 
-def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: float) -> np.ndarray:
+def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: float,
+                        apart_px: int = 0) -> np.ndarray:
     """The 8-connected regions of `carried` of which at most `max_overlap` (fraction of the
     region's area) lies in `fresh` (both (H,W) bool): what a newer mask missed entirely, not an
-    older, shifted copy of what it found again."""
+    older, shifted copy of what it found again.
+
+    apart_px > 0: of a region `fresh` covers for more, the connected parts farther than
+    apart_px (chessboard distance, on every 2nd pixel) from `fresh` join too when one holds at
+    least max_overlap of the region's area: two people whose carried masks touch are one
+    region, and the newer mask finding one of them must not drop the other. A shifted copy of a person found again leaves only a band beside
+    them (as wide as the shift less apart_px)."""
     check_array("carried mask", carried, (None, None), np.bool_)
     check_array("fresh mask", fresh, carried.shape, np.bool_)
     if max_overlap >= 1.0 or not carried.any():
@@ -312,15 +319,56 @@ def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: flo
     # Inside the carried mask's bounding box only: its regions lie in it whole.
     rows, cols = np.flatnonzero(carried.any(axis=1)), np.flatnonzero(carried.any(axis=0))
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    n, labels, stats = components(np.ascontiguousarray(carried[box]))
+    c = np.ascontiguousarray(carried[box])
+    n, labels, stats = components(c)
     area = stats[:, cv2.CC_STAT_AREA]
-    inside = np.bincount(labels[fresh[box]], minlength=n)  # only the fresh pixels: a weighted count
+    f = fresh[box]
+    inside = np.bincount(labels[f], minlength=n)  # only the fresh pixels: a weighted count
     keep = inside <= max_overlap * np.maximum(area, 1)  # over the whole image costs more
     keep[0] = False
     out = np.zeros_like(carried)
     out[box] = keep.take(labels)  # take: a 1-D lookup without fancy indexing's general machinery
+    if apart_px > 0 and not keep[1:].all():
+        out[box] |= _apart_parts(c, labels, area, ~keep, fresh, box, apart_px, max_overlap)
     return out
 
+
+def _apart_parts(c: np.ndarray, labels: np.ndarray, area: np.ndarray, covered: np.ndarray,
+                 fresh: np.ndarray, box: tuple[slice, slice], apart_px: int, max_overlap: float) -> np.ndarray:
+    """regions_not_covered's apart_px rule inside the carried mask's box: c (h,w) bool the
+    carried mask there, labels (h,w) its regions (area (n,)), covered (n,) bool the regions
+    the fresh mask covers for more than max_overlap, fresh (H,W) bool the whole fresh mask.
+    -> (h,w) bool the parts of covered regions farther than apart_px (chessboard) from fresh
+    that hold at least max_overlap of their region. On every 2nd pixel (the masks it joins are
+    made on grids of 2-4 px), upsampled."""
+    covered = covered.copy()
+    covered[0] = False
+    H, W = fresh.shape
+    h, w = c.shape
+    # the box padded by apart_px: fresh beyond the box counts up to apart_px away
+    y0, x0 = max(0, box[0].start - apart_px), max(0, box[1].start - apart_px)
+    y1, x1 = min(H, box[0].stop + apart_px), min(W, box[1].stop + apart_px)
+    by, bx = box[0].start - y0, box[1].start - x0  # the box inside the padded one
+    lab_p = np.zeros((y1 - y0, x1 - x0), labels.dtype)
+    lab_p[by:by + h, bx:bx + w] = labels
+    lab_s = lab_p[::2, ::2]
+    r = max(1, apart_px // 2)
+    near = cv2.dilate(np.ascontiguousarray(fresh[y0:y1:2, x0:x1:2]).view(np.uint8),
+                      np.ones((2 * r + 1, 2 * r + 1), np.uint8)).view(bool)
+    apart = covered.take(lab_s) & ~near
+    m, plab, pstats = components(np.ascontiguousarray(apart))
+    if m <= 1:
+        return np.zeros((h, w), bool)
+    n_part = pstats[:, cv2.CC_STAT_AREA]
+    # every part lies inside one region: its mean label is that region's
+    src = np.rint(np.bincount(plab.ravel(), weights=lab_s.ravel(), minlength=m) / np.maximum(n_part, 1))
+    big = 4 * n_part >= max_overlap * area[src.astype(np.int64)]
+    big[0] = False
+    if not big.any():
+        return np.zeros((h, w), bool)
+    grid = big.take(plab)
+    up = np.repeat(np.repeat(grid, 2, axis=0), 2, axis=1)[by:by + h, bx:bx + w]
+    return up & c
 
 def blobs_as_detections(mask: np.ndarray, prob: np.ndarray | None, class_name: str,
                         class_id: int = 0) -> tuple[Detection, ...]:

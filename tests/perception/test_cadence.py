@@ -388,6 +388,25 @@ def test_memory_max_overlap_drops_the_carried_copy_of_a_person_found_again():
     assert (union[4].dynamic & truth[4]).sum() > 0.8 * truth[4].sum()
 
 
+def test_memory_apart_px_reaches_the_carried_regions_rule(monkeypatch):
+    # the rule itself: tests/perception/test_masks.py (two people in one carried region)
+    import rgs_edge.perception.cadence as cadence
+
+    seen = []
+    real = cadence.regions_not_covered
+
+    def spy(carried, fresh, max_overlap, apart_px=0):
+        seen.append(apart_px)
+        return real(carried, fresh, max_overlap, apart_px)
+
+    monkeypatch.setattr(cadence, "regions_not_covered", spy)
+    frames, truth, poses = _sequence(6)
+    cfg = PerceptionConfig(schedule=ScheduleConfig(every_n=2),
+                           detect=DetectConfig(memory=True, memory_max_overlap=0.3, memory_apart_px=24))
+    _run(MaskScheduler(cfg, OracleDetector(truth)), frames, poses)
+    assert seen and set(seen) == {24}
+
+
 def test_a_motion_check_due_on_a_detection_frame_waits_one_frame(monkeypatch):
     import rgs_edge.perception.cadence as cadence
 

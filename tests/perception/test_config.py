@@ -44,7 +44,7 @@ ADDED_SINCE = {"propagate.scale": 4, "motion.flow_fb_px": 0.5, "detect.memory_ma
                "motion.flow_fb_rel": 0.03, "motion.flow_patch_stride": 0, "motion.flow_refine_iterations": -1,
                "detect.selfie.border_tile_px": 0, "detect.selfie.border_every": 1, "detect.selfie.border_gap_px": 32,
                "detect.selfie.border_max_overlap": 0.3, "motion.classless_dilate_px": 0,
-               "motion.classless_max_overlap": 0.5}
+               "motion.classless_max_overlap": 0.5, "detect.memory_apart_px": 24}
 
 
 def _lookup(d: dict, dotted: str):

@@ -106,6 +106,29 @@ def test_regions_not_covered_keeps_only_what_the_fresh_mask_missed():
     assert (regions_not_covered(carried, fresh, 1.0) == carried).all()
 
 
+def test_a_missed_person_touching_one_found_again_joins_with_apart_px():
+    from rgs_edge.perception.masks import regions_not_covered
+
+    # two people whose carried (dilated) masks touch: one region; the fresh mask finds the
+    # right one (shifted 4 px) and misses the left one
+    carried = np.zeros((120, 200), bool)
+    carried[20:110, 20:70] = True   # missed: 4500 px
+    carried[20:110, 70:130] = True  # found again: 5400 px
+    fresh = np.zeros_like(carried)
+    fresh[20:110, 74:134] = True
+    assert not regions_not_covered(carried, fresh, 0.3).any()  # 49 % of the region covered
+    got = regions_not_covered(carried, fresh, 0.3, apart_px=8)
+    assert got[20:110, 20:60].all() and not got[:, 70:].any()  # the part farther than 8 px
+    # a copy of one person shifted by less than apart_px leaves nothing beside them; shifted
+    # farther, a band too narrow to be a missed person
+    one = np.zeros_like(carried)
+    one[20:110, 70:130] = True
+    assert not regions_not_covered(one, fresh, 0.3, apart_px=8).any()
+    far = np.zeros_like(carried)
+    far[20:110, 88:148] = True
+    assert not regions_not_covered(one, far, 0.3, apart_px=8).any()  # a 10 px band: 17 %
+
+
 def test_a_person_cut_by_the_image_edge_and_covered_in_part_is_kept_with_keep_border():
     # A body entering through the left edge, 1.8 m in front of the wall; the segmenter covers
     # only its inner part, so the ring around its mask lies on the body itself (level).
