@@ -242,9 +242,8 @@ class MaskScheduler:
         gray, gray_s = self._grays_for(frame)
         for t_seen, rec, older in groups:
             carried = self._propagate(rec, frame, poses, K).dynamic
-            region = standing_out(regions_not_covered(carried, detected, dc.memory_max_overlap, dc.memory_apart_px),
-                                  frame.depth_m,
-                                  dc.flush_jump_m, _KEPT_MIN_SHARE)
+            lost_here = regions_not_covered(carried, detected, dc.memory_max_overlap, dc.memory_apart_px)
+            region = standing_out(lost_here, frame.depth_m, dc.flush_jump_m, _KEPT_MIN_SHARE)
             if not region.any():
                 continue
             self._kept.append((t_seen, self._record(frame, Mask(frame.frame_id, region), gray, gray_s)))

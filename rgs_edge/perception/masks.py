@@ -310,8 +310,8 @@ def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: flo
     apart_px > 0: of a region `fresh` covers for more, the connected parts farther than
     apart_px (chessboard distance, on every 2nd pixel) from `fresh` join too when one holds at
     least max_overlap of the region's area: two people whose carried masks touch are one
-    region, and the newer mask finding one of them must not drop the other. A shifted copy of a person found again leaves only a band beside
-    them (as wide as the shift less apart_px)."""
+    region, and the newer mask finding one of them must not drop the other. A shifted copy of
+    a person found again leaves only a band beside them (as wide as the shift less apart_px)."""
     check_array("carried mask", carried, (None, None), np.bool_)
     check_array("fresh mask", fresh, carried.shape, np.bool_)
     if max_overlap >= 1.0 or not carried.any():
@@ -322,8 +322,7 @@ def regions_not_covered(carried: np.ndarray, fresh: np.ndarray, max_overlap: flo
     c = np.ascontiguousarray(carried[box])
     n, labels, stats = components(c)
     area = stats[:, cv2.CC_STAT_AREA]
-    f = fresh[box]
-    inside = np.bincount(labels[f], minlength=n)  # only the fresh pixels: a weighted count
+    inside = np.bincount(labels[fresh[box]], minlength=n)  # only the fresh pixels: a weighted count
     keep = inside <= max_overlap * np.maximum(area, 1)  # over the whole image costs more
     keep[0] = False
     out = np.zeros_like(carried)
@@ -341,8 +340,7 @@ def _apart_parts(c: np.ndarray, labels: np.ndarray, area: np.ndarray, covered: n
     -> (h,w) bool the parts of covered regions farther than apart_px (chessboard) from fresh
     that hold at least max_overlap of their region. On every 2nd pixel (the masks it joins are
     made on grids of 2-4 px), upsampled."""
-    covered = covered.copy()
-    covered[0] = False
+    covered[0] = False  # the background (a fresh array of the caller's)
     H, W = fresh.shape
     h, w = c.shape
     # the box padded by apart_px: fresh beyond the box counts up to apart_px away
@@ -369,6 +367,7 @@ def _apart_parts(c: np.ndarray, labels: np.ndarray, area: np.ndarray, covered: n
     grid = big.take(plab)
     up = np.repeat(np.repeat(grid, 2, axis=0), 2, axis=1)[by:by + h, bx:bx + w]
     return up & c
+
 
 def blobs_as_detections(mask: np.ndarray, prob: np.ndarray | None, class_name: str,
                         class_id: int = 0) -> tuple[Detection, ...]:
